@@ -1,0 +1,1 @@
+//! Every actor of the daemon, the typed bus they talk over and the supervisor that runs them.

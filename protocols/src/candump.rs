@@ -1,0 +1,1 @@
+//! candump codec (being written).

@@ -1,0 +1,1 @@
+//! dronecan codec (being written).

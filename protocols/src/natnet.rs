@@ -1,0 +1,1 @@
+//! natnet codec (being written).

@@ -1,0 +1,1 @@
+//! ntrip codec (being written).

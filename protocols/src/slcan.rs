@@ -1,0 +1,1 @@
+//! slcan codec (being written).

@@ -1,0 +1,7 @@
+//! Integration tests of the codecs: golden vectors and interop with third-party implementations.
+#![allow(clippy::unwrap_used, clippy::expect_used)]
+
+mod common;
+mod dronecan;
+mod natnet;
+mod rtcm;

@@ -1,0 +1,1 @@
+//! natnet tests.

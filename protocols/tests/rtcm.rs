@@ -1,0 +1,1 @@
+//! rtcm tests.
