@@ -3,3 +3,7 @@
 //! (layout CSV, PX4 geometry TOML and mixer, control-allocation parameters, Gazebo SDF, ROS
 //! launch file, assembly instructions, SVG top view); also the gains database's storage and its
 //! weighted-Gaussian interpolation.
+
+pub mod vehicle;
+
+pub use vehicle::{AssembledDrone, RotorSpec, Spin};
