@@ -1,0 +1,21 @@
+//! One file per section of the config: its serde struct, its defaults (each constant saying where
+//! its value comes from) and its `validate` fn.
+//!
+//! Adding a section is one struct with `#[serde(deny_unknown_fields)]` and a
+//! `fn validate(&self, scope: &mut Scope)` here, one field in [`Config`](crate::Config) and one
+//! line in `Config::validate`; if it listens on a port or opens a device, one line in
+//! `Config::claims` too. The reference test then fails until `docs/config.md` lists its keys.
+
+pub mod daemon;
+pub mod mcap;
+pub mod rerun;
+pub mod route;
+pub mod supervisor;
+pub mod vehicle;
+
+pub use daemon::DaemonConfig;
+pub use mcap::{Compression, McapConfig};
+pub use rerun::RerunConfig;
+pub use route::RouteConfig;
+pub use supervisor::SupervisorConfig;
+pub use vehicle::{SigningConfig, SigningKeyError, VehicleConfig};
