@@ -1,1 +1,0 @@
-//! natnet codec (being written).
