@@ -1,5 +1,13 @@
 //! The stand-in for PX4 SITL and Gazebo: rigid-body dynamics of an assembled parcel drone, a
-//! PX4-like controller cascade and estimator, the one-axis tuning rig, Ziegler–Nichols autotuning
-//! and the gains-database build; and, in `sitl/`, the I/O layer that runs the simulated vehicle
-//! over MAVLink with emitters for mocap (NatNet), batteries (DroneCAN over SLCAN) and an RTK base
-//! (RTCM3). The daemon talks to it only over those protocols.
+//! PX4-like controller cascade and estimator, the one-axis test rig, and a lockstep API that runs
+//! them in-process as fast as the CPU allows; in `sitl/` (feature `sitl`, later), the I/O layer
+//! that runs the simulated vehicle over MAVLink. The daemon talks to it only over protocols.
+//!
+//! Map: [`dynamics`] (physics), [`wind`], [`fixtures`] (reference airframes), [`math`].
+
+pub mod dynamics;
+pub mod fixtures;
+pub mod math;
+pub mod wind;
+
+pub use dynamics::{Airframe, AirframeError, BodyState, Environment, Physics, RigAxis};
