@@ -1,1 +1,0 @@
-//! MAVLink helpers.
