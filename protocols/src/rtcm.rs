@@ -259,7 +259,9 @@ impl Framer {
         if self.start > 0 {
             // Keep only the unconsumed tail: at most one incomplete frame when the caller drains.
             self.buf.drain(..self.start);
-            self.lookahead_done_at = self.lookahead_done_at.map(|at| at.saturating_sub(self.start));
+            self.lookahead_done_at = self
+                .lookahead_done_at
+                .map(|at| at.saturating_sub(self.start));
             self.start = 0;
         }
         self.buf.extend_from_slice(bytes);
@@ -492,13 +494,7 @@ impl fmt::Display for MessageType {
             Self::Msm {
                 constellation,
                 level,
-            } => write!(
-                f,
-                "{} {} MSM{}",
-                self.number(),
-                constellation.name(),
-                level
-            ),
+            } => write!(f, "{} {} MSM{}", self.number(), constellation.name(), level),
             Self::GlonassCodePhaseBiases => f.write_str("1230 GLONASS code-phase biases"),
             Self::UbloxProprietary => f.write_str("4072 u-blox proprietary"),
             Self::Other(n) => write!(f, "{n}"),
@@ -529,7 +525,10 @@ mod tests {
             }
         );
         assert_eq!(MessageType::from_number(1080), MessageType::Other(1080));
-        assert_eq!(MessageType::from_number(1127).to_string(), "1127 BeiDou MSM7");
+        assert_eq!(
+            MessageType::from_number(1127).to_string(),
+            "1127 BeiDou MSM7"
+        );
     }
 
     #[test]

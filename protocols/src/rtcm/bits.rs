@@ -190,7 +190,11 @@ mod tests {
         assert_eq!(w.bit_len(), 12 + 5 + 1 + 38 + 64);
         let bytes = w.into_bytes();
         assert_eq!(bytes.len(), 15, "120 bits pad to 15 bytes");
-        assert_eq!(&bytes[..2], &[0x3E, 0xDE], "1005 then the top bits of -3 (11101)");
+        assert_eq!(
+            &bytes[..2],
+            &[0x3E, 0xDE],
+            "1005 then the top bits of -3 (11101)"
+        );
         let mut r = BitReader::new(&bytes);
         assert_eq!(r.get_u(12).unwrap(), 1005);
         assert_eq!(r.get_i(5).unwrap(), -3);

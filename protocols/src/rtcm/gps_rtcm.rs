@@ -144,8 +144,8 @@ impl Fragmenter {
             Mode::Single | Mode::Fragmented => usize::from(count > 0),
             Mode::Chunked => count,
         };
-        self.next_sequence = ((usize::from(first_sequence) + used)
-            % usize::from(SEQUENCE_MODULUS)) as u8;
+        self.next_sequence =
+            ((usize::from(first_sequence) + used) % usize::from(SEQUENCE_MODULUS)) as u8;
         Fragments {
             data,
             mode,
@@ -200,8 +200,8 @@ impl Iterator for Fragments<'_> {
             Mode::Chunked => Flags {
                 fragmented: false,
                 fragment_id: 0,
-                sequence: ((usize::from(self.first_sequence) + i)
-                    % usize::from(SEQUENCE_MODULUS)) as u8,
+                sequence: ((usize::from(self.first_sequence) + i) % usize::from(SEQUENCE_MODULUS))
+                    as u8,
             },
         };
         Some(message(flags, chunk))
@@ -494,7 +494,11 @@ mod tests {
         let mut r = Reassembler::new();
         let t = Duration::ZERO;
         assert_eq!(r.push(&msgs[0], t).unwrap(), None);
-        assert_eq!(r.push(&msgs[1], t).unwrap(), None, "two full fragments: maybe more");
+        assert_eq!(
+            r.push(&msgs[1], t).unwrap(),
+            None,
+            "two full fragments: maybe more"
+        );
         let next: Vec<_> = Fragmenter::starting_at(1).fragment(&bytes(10)).collect();
         assert_eq!(r.push(&next[0], t).unwrap(), Some(&bytes(10)[..]));
         assert_eq!(r.stats().dropped_partials, 1);

@@ -28,11 +28,7 @@ pub enum MessageError {
     WrongMessage { expected: &'static str, found: u16 },
     /// An MSM satellite or signal id outside its mask.
     #[error("msm {what} id {id} is outside 1..={max}")]
-    BadId {
-        what: &'static str,
-        id: u8,
-        max: u8,
-    },
+    BadId { what: &'static str, id: u8, max: u8 },
     /// Satellite or signal ids not strictly increasing, or a cell for an absent satellite or
     /// signal, or cells out of order.
     #[error("msm {what} list is not strictly increasing or names an absent id")]
@@ -359,7 +355,11 @@ impl Msm {
             }
         }
         // Signal data, field by field across all cells.
-        let (pr, ph, lock, cnr) = if msm7 { (20, 24, 10, 10) } else { (15, 22, 4, 6) };
+        let (pr, ph, lock, cnr) = if msm7 {
+            (20, 24, 10, 10)
+        } else {
+            (15, 22, 4, 6)
+        };
         for c in &self.cells {
             w.put_i(i64::from(c.fine_pseudorange), pr)?;
         }
@@ -451,9 +451,6 @@ mod tests {
                 ..Default::default()
             }],
         };
-        assert_eq!(
-            msm.encode(),
-            Err(MessageError::Unordered { what: "cell" })
-        );
+        assert_eq!(msm.encode(), Err(MessageError::Unordered { what: "cell" }));
     }
 }
