@@ -47,9 +47,7 @@ pub enum AddressError {
         "`{text}` has no scheme, expected `udpin:`, `udpout:`, `tcpin:`, `tcpout:` or `serial:`"
     )]
     MissingScheme { text: String },
-    #[error(
-        "unknown scheme `{scheme}`, expected `udpin`, `udpout`, `tcpin`, `tcpout` or `serial`"
-    )]
+    #[error("unknown scheme `{scheme}`, expected `udpin`, `udpout`, `tcpin`, `tcpout` or `serial`")]
     UnknownScheme { scheme: String },
     #[error("`{rest}` is not an ip:port socket address (write IPv6 as [::1]:14550)")]
     BadSocketAddr { rest: String },
@@ -109,7 +107,10 @@ impl FromStr for MavAddress {
         };
         match scheme {
             "udpin" => Ok(MavAddress::UdpIn(socket_addr(rest)?)),
-            "udpout" => Ok(MavAddress::UdpOut(destination(socket_addr(rest)?, "udpout")?)),
+            "udpout" => Ok(MavAddress::UdpOut(destination(
+                socket_addr(rest)?,
+                "udpout",
+            )?)),
             "tcpin" => Ok(MavAddress::TcpIn(socket_addr(rest)?)),
             "tcpout" => {
                 let (host, port) = host_port(rest)?;
@@ -119,9 +120,11 @@ impl FromStr for MavAddress {
                 Ok(MavAddress::TcpOut(host, port))
             }
             "serial" => {
-                let (path, baud) = rest.rsplit_once(':').ok_or_else(|| AddressError::MissingBaud {
-                    rest: rest.to_owned(),
-                })?;
+                let (path, baud) =
+                    rest.rsplit_once(':')
+                        .ok_or_else(|| AddressError::MissingBaud {
+                            rest: rest.to_owned(),
+                        })?;
                 if path.is_empty() {
                     return Err(AddressError::EmptyDevice);
                 }
@@ -162,9 +165,11 @@ fn destination(addr: SocketAddr, scheme: &'static str) -> Result<SocketAddr, Add
 /// Splits `host:port`, where the host may be a bracketed IPv6 literal (`[::1]:5760`). The
 /// brackets are not part of the stored host.
 fn host_port(rest: &str) -> Result<(String, u16), AddressError> {
-    let (host, port) = rest.rsplit_once(':').ok_or_else(|| AddressError::MissingPort {
-        rest: rest.to_owned(),
-    })?;
+    let (host, port) = rest
+        .rsplit_once(':')
+        .ok_or_else(|| AddressError::MissingPort {
+            rest: rest.to_owned(),
+        })?;
     let port: u16 = port.parse().map_err(|_| AddressError::BadPort {
         port: port.to_owned(),
     })?;
@@ -228,7 +233,10 @@ impl fmt::Display for Protocol {
 #[derive(Debug, Clone, PartialEq, Eq, Hash)]
 pub enum Resource {
     /// A local port bound on an address; port 0 asks the OS for any free port.
-    Port { protocol: Protocol, addr: SocketAddr },
+    Port {
+        protocol: Protocol,
+        addr: SocketAddr,
+    },
     /// A serial device, by path as written.
     SerialDevice(String),
 }
@@ -298,7 +306,11 @@ mod tests {
             "serial:/dev/ttyUSB0:921600",
             "serial:COM3:57600",
         ] {
-            assert_eq!(addr(text).to_string(), text, "display must give back {text}");
+            assert_eq!(
+                addr(text).to_string(),
+                text,
+                "display must give back {text}"
+            );
         }
     }
 
@@ -371,10 +383,7 @@ mod tests {
                     rest: "host".into(),
                 },
             ),
-            (
-                "tcpout:host:x",
-                AddressError::BadPort { port: "x".into() },
-            ),
+            ("tcpout:host:x", AddressError::BadPort { port: "x".into() }),
             ("tcpout::5760", AddressError::EmptyHost { port: 5760 }),
             (
                 "tcpout:host:0",
@@ -443,7 +452,10 @@ mod tests {
         let rb = addr(b).resources();
         let forward = ra.iter().any(|x| rb.iter().any(|y| x.conflicts_with(y)));
         let backward = rb.iter().any(|y| ra.iter().any(|x| y.conflicts_with(x)));
-        assert_eq!(forward, backward, "conflict must be symmetric for {a} / {b}");
+        assert_eq!(
+            forward, backward,
+            "conflict must be symmetric for {a} / {b}"
+        );
         forward
     }
 

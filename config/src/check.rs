@@ -65,11 +65,20 @@ impl<'a> Scope<'a> {
     }
 
     /// Checks that `value` lies in `allowed`.
-    pub(crate) fn range<T: Allowed<V>, V: Copy + Debug>(&mut self, field: &str, value: V, allowed: T) {
+    pub(crate) fn range<T: Allowed<V>, V: Copy + Debug>(
+        &mut self,
+        field: &str,
+        value: V,
+        allowed: T,
+    ) {
         if !allowed.allows(value) {
             self.fail(
                 field,
-                format!("{} is out of range, allowed {}", Shown(value), allowed.describe()),
+                format!(
+                    "{} is out of range, allowed {}",
+                    Shown(value),
+                    allowed.describe()
+                ),
             );
         }
     }
@@ -142,7 +151,10 @@ pub(crate) fn check_name(scope: &mut Scope<'_>, field: &str, name: &str) {
     } else if name.len() > MAX_NAME_LEN {
         scope.fail(
             field,
-            format!("is {} characters long, at most {MAX_NAME_LEN} allowed", name.len()),
+            format!(
+                "is {} characters long, at most {MAX_NAME_LEN} allowed",
+                name.len()
+            ),
         );
     } else if let Some(bad) = name
         .chars()

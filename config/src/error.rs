@@ -108,7 +108,10 @@ mod tests {
             line: Some(7),
             message: "invalid address".into(),
         };
-        assert_eq!(e.to_string(), "sitl.toml:7: vehicle.address: invalid address");
+        assert_eq!(
+            e.to_string(),
+            "sitl.toml:7: vehicle.address: invalid address"
+        );
     }
 
     #[test]

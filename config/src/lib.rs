@@ -132,7 +132,10 @@ impl Config {
             if let Some(first) = self.route[..i].iter().position(|r| r.name == route.name) {
                 at.fail(
                     "name",
-                    format!("route name `{}` is already used by route[{first}]", route.name),
+                    format!(
+                        "route name `{}` is already used by route[{first}]",
+                        route.name
+                    ),
                 );
             }
         }

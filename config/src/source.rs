@@ -26,6 +26,9 @@ use toml::de::{DeArray, DeTable, DeValue};
 
 use crate::error::ConfigError;
 
+/// The most errors one deserialization reports; then it says it stopped.
+pub(crate) const MAX_ERRORS: usize = 100;
+
 /// One step of a key path: a table key or an array index.
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub(crate) enum Seg {
@@ -202,7 +205,9 @@ pub(crate) struct Source<'i> {
 
 impl std::fmt::Debug for Source<'_> {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.debug_struct("Source").field("origin", &self.origin).finish_non_exhaustive()
+        f.debug_struct("Source")
+            .field("origin", &self.origin)
+            .finish_non_exhaustive()
     }
 }
 
@@ -253,8 +258,8 @@ impl<'i> Source<'i> {
             .into_iter()
             .filter_map(|n| {
                 let k = n.key.clone()?;
-                let same = k == *span
-                    || (k.end <= span.start && self.text.get(k.clone()) == Some(text));
+                let same =
+                    k == *span || (k.end <= span.start && self.text.get(k.clone()) == Some(text));
                 same.then_some((k.start, n.path))
             })
             .max_by_key(|(start, _)| *start)
@@ -264,7 +269,10 @@ impl<'i> Source<'i> {
     /// The 1-based line of a byte offset.
     fn line_at(&self, offset: usize) -> usize {
         let end = offset.min(self.text.len());
-        1 + self.text.as_bytes()[..end].iter().filter(|&&b| b == b'\n').count()
+        1 + self.text.as_bytes()[..end]
+            .iter()
+            .filter(|&&b| b == b'\n')
+            .count()
     }
 
     /// Deserializes `T`, recovering past each error; the value is `None` when an error could
@@ -274,6 +282,17 @@ impl<'i> Source<'i> {
         let mut errors = Vec::new();
         let mut removed: Vec<Vec<Seg>> = Vec::new();
         loop {
+            if errors.len() >= MAX_ERRORS {
+                // Each round re-reads the tree: a file of thousands of bad keys would take
+                // quadratic time for a report no one reads to the end.
+                errors.push(ConfigError {
+                    origin: self.origin.clone(),
+                    key: String::new(),
+                    line: None,
+                    message: format!("stopped after {MAX_ERRORS} errors"),
+                });
+                return (None, errors);
+            }
             let attempt = T::deserialize(toml::de::Deserializer::from(work.clone()));
             let error = match attempt {
                 Ok(value) => return (Some(value), errors),
@@ -372,7 +391,11 @@ mod tests {
             Some(1),
             "a key not in the file falls back to its table's header"
         );
-        assert_eq!(source.line_of("mcap.dir"), None, "nothing of mcap is in the file");
+        assert_eq!(
+            source.line_of("mcap.dir"),
+            None,
+            "nothing of mcap is in the file"
+        );
     }
 
     #[test]

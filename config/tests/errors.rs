@@ -8,7 +8,10 @@ fn errors(text: &str) -> Vec<ConfigError> {
     match parse(text, "test.toml") {
         Ok(config) => panic!("the config must be refused, but parsed as {config:#?}"),
         Err(errors) => {
-            assert!(!errors.is_empty(), "a refused config reports at least one error");
+            assert!(
+                !errors.is_empty(),
+                "a refused config reports at least one error"
+            );
             errors.0
         }
     }
@@ -49,11 +52,16 @@ const VEHICLE: &str = "[vehicle]\naddress = \"udpin:0.0.0.0:14550\"\n";
 fn a_toml_syntax_error_is_reported_with_its_line() {
     let e = errors("[daemon]\nvehicle_name = \"a\"\nshutdown_deadline_ms = = 5\n");
     assert!(
-        e.iter().all(|e| e.line == Some(3) && e.key == "toml syntax"),
+        e.iter()
+            .all(|e| e.line == Some(3) && e.key == "toml syntax"),
         "{}",
         list(&e)
     );
-    assert!(e.iter().any(|e| e.message.contains("extra `=`")), "{}", list(&e));
+    assert!(
+        e.iter().any(|e| e.message.contains("extra `=`")),
+        "{}",
+        list(&e)
+    );
 }
 
 #[test]
@@ -80,7 +88,11 @@ fn a_duplicate_key_is_a_syntax_error_that_names_the_key() {
 fn an_unknown_section_is_refused() {
     let e = errors("[deamon]\nvehicle_name = \"a\"\n");
     assert_error(&e, "deamon", 1, "unknown key");
-    assert!(e[0].message.contains("`daemon`"), "lists the known keys: {}", e[0]);
+    assert!(
+        e[0].message.contains("`daemon`"),
+        "lists the known keys: {}",
+        e[0]
+    );
 }
 
 #[test]
@@ -117,7 +129,12 @@ fn a_wrong_type_inside_an_array_names_the_element() {
         "{VEHICLE}[[route]]\nname = \"qgc\"\naddress = \"udpout:127.0.0.1:14551\"\n\
          allow_msg_ids = [0, 30,\n  \"33\"]\n"
     );
-    assert_error(&errors(&text), "route[0].allow_msg_ids[2]", 7, "invalid type: string");
+    assert_error(
+        &errors(&text),
+        "route[0].allow_msg_ids[2]",
+        7,
+        "invalid type: string",
+    );
 }
 
 #[test]
@@ -152,7 +169,12 @@ fn out_of_range_floats_including_nan_are_refused() {
     ));
     assert_error(&e, "vehicle.heartbeat_rate_hz", 3, "allowed 0.1..=50.0");
     assert_error(&e, "vehicle.timesync_rate_hz", 4, "NaN is out of range");
-    assert_error(&e, "supervisor.restart_backoff_multiplier", 7, "allowed > 1.0");
+    assert_error(
+        &e,
+        "supervisor.restart_backoff_multiplier",
+        7,
+        "allowed > 1.0",
+    );
 }
 
 #[test]
@@ -182,9 +204,8 @@ fn an_unknown_enum_value_is_refused_with_the_known_ones() {
 
 #[test]
 fn two_listeners_on_one_udp_port_are_refused_at_the_second() {
-    let text = format!(
-        "{VEHICLE}\n[[route]]\nname = \"qgc\"\naddress = \"udpin:127.0.0.1:14550\"\n"
-    );
+    let text =
+        format!("{VEHICLE}\n[[route]]\nname = \"qgc\"\naddress = \"udpin:127.0.0.1:14550\"\n");
     let e = errors(&text);
     assert_error(&e, "route[0].address", 6, "udp port 127.0.0.1:14550");
     assert!(
@@ -198,7 +219,12 @@ fn two_listeners_on_one_udp_port_are_refused_at_the_second() {
 fn one_serial_device_claimed_twice_is_refused() {
     let text = "[vehicle]\naddress = \"serial:/dev/ttyUSB0:921600\"\n[[route]]\nname = \"radio\"\n\
                 address = \"serial:/dev/ttyUSB0:57600\"\n";
-    assert_error(&errors(text), "route[0].address", 5, "serial device /dev/ttyUSB0");
+    assert_error(
+        &errors(text),
+        "route[0].address",
+        5,
+        "serial device /dev/ttyUSB0",
+    );
 }
 
 #[test]
@@ -218,7 +244,12 @@ fn two_routes_with_one_name_are_refused() {
         "{VEHICLE}[[route]]\nname = \"qgc\"\naddress = \"udpout:127.0.0.1:1\"\n\
          [[route]]\nname = \"qgc\"\naddress = \"udpout:127.0.0.1:2\"\n"
     );
-    assert_error(&errors(&text), "route[1].name", 7, "already used by route[0]");
+    assert_error(
+        &errors(&text),
+        "route[1].name",
+        7,
+        "already used by route[0]",
+    );
 }
 
 #[test]
@@ -242,15 +273,28 @@ fn bad_message_id_lists_are_refused_per_element() {
 #[test]
 fn a_bad_signing_key_is_refused_and_not_echoed_in_full() {
     let text = format!("{VEHICLE}[vehicle.signing]\nkey_hex = \"abc\"\n");
-    assert_error(&errors(&text), "vehicle.signing.key_hex", 4, "exactly 64 hexadecimal");
-    let text = format!("{VEHICLE}[vehicle.signing]\nkey_hex = \"{}\"\n", "0".repeat(64));
+    assert_error(
+        &errors(&text),
+        "vehicle.signing.key_hex",
+        4,
+        "exactly 64 hexadecimal",
+    );
+    let text = format!(
+        "{VEHICLE}[vehicle.signing]\nkey_hex = \"{}\"\n",
+        "0".repeat(64)
+    );
     assert_error(&errors(&text), "vehicle.signing.key_hex", 4, "all-zero");
 }
 
 #[test]
 fn a_rerun_url_of_another_scheme_is_refused() {
     let e = errors("[rerun]\nconnect_url = \"http://127.0.0.1:9876\"\n");
-    assert_error(&e, "rerun.connect_url", 2, "must start with `rerun+http://`");
+    assert_error(
+        &e,
+        "rerun.connect_url",
+        2,
+        "must start with `rerun+http://`",
+    );
 }
 
 #[test]
@@ -261,8 +305,14 @@ fn a_bad_name_is_refused() {
 
 #[test]
 fn a_backoff_cap_below_the_first_wait_is_refused() {
-    let e = errors("[supervisor]\nrestart_initial_backoff_ms = 500\nrestart_max_backoff_ms = 100\n");
-    assert_error(&e, "supervisor.restart_max_backoff_ms", 3, "below restart_initial_backoff_ms");
+    let e =
+        errors("[supervisor]\nrestart_initial_backoff_ms = 500\nrestart_max_backoff_ms = 100\n");
+    assert_error(
+        &e,
+        "supervisor.restart_max_backoff_ms",
+        3,
+        "below restart_initial_backoff_ms",
+    );
 }
 
 #[test]

@@ -33,6 +33,10 @@ impl DaemonConfig {
     pub(crate) fn validate(&self, scope: &mut Scope<'_>) {
         check_name(scope, "vehicle_name", &self.vehicle_name);
         // Below 100 ms a logger cannot finalize a file; above a minute the daemon looks hung.
-        scope.range("shutdown_deadline_ms", self.shutdown_deadline_ms, 100..=60_000);
+        scope.range(
+            "shutdown_deadline_ms",
+            self.shutdown_deadline_ms,
+            100..=60_000,
+        );
     }
 }

@@ -70,7 +70,10 @@ impl Default for McapConfig {
 impl McapConfig {
     pub(crate) fn validate(&self, scope: &mut Scope<'_>) {
         if self.dir.as_os_str().is_empty() {
-            scope.fail("dir", "must not be empty (write \".\" for the working directory)");
+            scope.fail(
+                "dir",
+                "must not be empty (write \".\" for the working directory)",
+            );
         }
         scope.range("max_file_size_mb", self.max_file_size_mb, 1..);
         scope.range("max_file_duration_s", self.max_file_duration_s, 1..);

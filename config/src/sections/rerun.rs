@@ -46,7 +46,10 @@ impl Default for RerunConfig {
 impl RerunConfig {
     pub(crate) fn validate(&self, scope: &mut Scope<'_>) {
         if self.dir.as_os_str().is_empty() {
-            scope.fail("dir", "must not be empty (write \".\" for the working directory)");
+            scope.fail(
+                "dir",
+                "must not be empty (write \".\" for the working directory)",
+            );
         }
         if let Some(url) = &self.connect_url {
             match URL_SCHEMES.iter().find_map(|s| url.strip_prefix(s)) {

@@ -50,7 +50,9 @@ impl RouteConfig {
                 if *id > MAX_MSG_ID {
                     scope.fail(
                         &key,
-                        format!("{id} is out of range, allowed 0..={MAX_MSG_ID} (24-bit MAVLink 2 ids)"),
+                        format!(
+                            "{id} is out of range, allowed 0..={MAX_MSG_ID} (24-bit MAVLink 2 ids)"
+                        ),
                     );
                 }
                 if !seen.insert(*id) {

@@ -54,7 +54,11 @@ impl SupervisorConfig {
             self.restart_initial_backoff_ms,
             1..=MAX_BACKOFF_MS,
         );
-        scope.range("restart_max_backoff_ms", self.restart_max_backoff_ms, 1..=MAX_BACKOFF_MS);
+        scope.range(
+            "restart_max_backoff_ms",
+            self.restart_max_backoff_ms,
+            1..=MAX_BACKOFF_MS,
+        );
         if self.restart_max_backoff_ms < self.restart_initial_backoff_ms {
             scope.fail(
                 "restart_max_backoff_ms",
@@ -70,6 +74,10 @@ impl SupervisorConfig {
             self.restart_backoff_multiplier,
             Above(1.0),
         );
-        scope.range("restart_reset_after_ms", self.restart_reset_after_ms, 1..=MAX_BACKOFF_MS);
+        scope.range(
+            "restart_reset_after_ms",
+            self.restart_reset_after_ms,
+            1..=MAX_BACKOFF_MS,
+        );
     }
 }
