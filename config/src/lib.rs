@@ -16,8 +16,9 @@
 //! kept in sync with these structs by `tests/reference.rs`.
 //!
 //! Known limits: after a TOML syntax error only syntax errors are reported (a tree recovered
-//! from broken text gives misleading follow-on errors); a missing required key hides the
-//! validate errors of the rest of its table, whose typed value cannot be built.
+//! from broken text gives misleading follow-on errors). A missing required key is stood in for
+//! (see `STAND_INS`) so the rest of its table is still validated; one without a stand-in hides
+//! the validate errors of the rest of its table, whose typed value cannot be built.
 
 mod address;
 mod check;
@@ -61,6 +62,21 @@ pub struct Config {
     pub rerun: RerunConfig,
 }
 
+/// Values put in for required keys that are missing, only so that the rest of their section
+/// can still be built and validated (the file is refused all the same, for the missing key).
+/// They claim no resource and collide with no real value: an address that only sends, a name
+/// that no valid name equals. A required key without a stand-in here costs its whole table's
+/// validation instead, which is the fallback for new sections.
+const STAND_INS: &[(&str, &str)] = &[
+    ("vehicle.address", "udpout:127.0.0.1:9"),
+    (
+        "vehicle.signing.key_hex",
+        "1111111111111111111111111111111111111111111111111111111111111111",
+    ),
+    ("route[].name", "<missing>"),
+    ("route[].address", "udpout:127.0.0.1:9"),
+];
+
 /// Reads, parses and validates a config file; the origin in errors is the path as given.
 pub fn load(path: &Path) -> Result<Config, ConfigErrors> {
     let origin = path.display().to_string();
@@ -78,9 +94,14 @@ pub fn load(path: &Path) -> Result<Config, ConfigErrors> {
 /// Parses and validates config text; `origin` names it in errors (a path, or `<stdin>`).
 pub fn parse(text: &str, origin: &str) -> Result<Config, ConfigErrors> {
     let source = Source::parse(text, origin).map_err(ConfigErrors)?;
-    let (config, mut errors) = source.deserialize::<Config>();
+    let recovered = source.deserialize::<Config>(STAND_INS);
+    let (config, mut errors) = (recovered.value, recovered.errors);
     if let Some(config) = &config {
         for violation in config.validate() {
+            // A stand-in's own violations say nothing about the file.
+            if recovered.stood_in.contains(&violation.key) {
+                continue;
+            }
             errors.push(ConfigError {
                 origin: source.origin().to_owned(),
                 line: source.line_of(&violation.key),
@@ -203,4 +224,46 @@ impl Config {
 /// The reference of every key, as `docs/config.md` has it (for `parcelgcs config reference`).
 pub fn reference_markdown() -> String {
     include_str!("../../docs/config.md").to_owned()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn every_stand_in_is_a_well_formed_value_that_claims_nothing() {
+        let value = |key: &str| {
+            STAND_INS
+                .iter()
+                .find(|(k, _)| *k == key)
+                .map(|(_, v)| *v)
+                .unwrap()
+        };
+        let text = format!(
+            "[vehicle]\naddress = \"{}\"\n[vehicle.signing]\nkey_hex = \"{}\"\n\
+             [[route]]\nname = \"{}\"\naddress = \"{}\"\n",
+            value("vehicle.address"),
+            value("vehicle.signing.key_hex"),
+            value("route[].name"),
+            value("route[].address"),
+        );
+        let errors = parse(&text, "stand-ins").unwrap_err();
+        let keys: Vec<&str> = errors.iter().map(|e| e.key.as_str()).collect();
+        assert_eq!(
+            keys,
+            ["route[0].name"],
+            "only the name is refused, which keeps it from equalling a real one: {errors}"
+        );
+        assert_eq!(STAND_INS.len(), 4, "each stand-in is checked above");
+        let config = Config {
+            vehicle: Some(VehicleConfig::new(
+                value("vehicle.address").parse().unwrap(),
+            )),
+            ..Config::default()
+        };
+        assert!(
+            config.claims().is_empty(),
+            "a stand-in address claims nothing"
+        );
+    }
 }

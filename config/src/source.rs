@@ -7,9 +7,10 @@
 //! working copy of the tree, and serde is run again. Each round removes one node, so the loop
 //! ends, and the errors found are those serde itself reports, with serde's own messages: unknown
 //! key, wrong type, unknown enum variant, value not fitting the type, invalid address, missing
-//! required key. (A missing required key removes its whole table, since nothing can stand in for
-//! the key; the other keys of that table were already checked by then, because serde only looks
-//! for missing fields after visiting every entry.)
+//! required key. A missing required key gets a stand-in value when the caller has one for it (so
+//! the typed pass can still check the rest of its table), and otherwise removes its whole table;
+//! the other keys of that table were already checked by serde by then, because serde only looks
+//! for missing fields after visiting every entry.
 //!
 //! TOML syntax errors come from the parser's own recovery (`DeTable::parse_recoverable`), all of
 //! them at once; when there are any, the deserialization pass does not run, because a tree
@@ -180,20 +181,92 @@ fn remove_in(value: &mut DeValue<'_>, path: &[Seg]) -> bool {
     }
 }
 
-/// Turns serde's wording into the operator's: the key path already names the key.
-fn reword(path: &mut Vec<Seg>, message: &str) -> String {
+/// Turns serde's wording into the operator's (the key path already names the key); true when
+/// the error is a missing required key, which is then appended to `path`.
+fn reword(path: &mut Vec<Seg>, message: &str) -> (String, bool) {
     if let Some(rest) = message.strip_prefix("unknown field `")
         && let Some((_, tail)) = rest.split_once('`')
     {
-        return format!("unknown key{tail}");
+        return (format!("unknown key{tail}"), false);
     }
     if let Some(rest) = message.strip_prefix("missing field `")
         && let Some((field, _)) = rest.split_once('`')
     {
         path.push(Seg::Key(field.to_owned()));
-        return "required key is missing".to_owned();
+        return ("required key is missing".to_owned(), true);
     }
-    message.to_owned()
+    (message.to_owned(), false)
+}
+
+/// A key path with its array indices blanked, as stand-ins are listed: `route[].name`.
+fn pattern(path: &[Seg]) -> String {
+    let mut out = String::new();
+    for seg in path {
+        match seg {
+            Seg::Key(k) => {
+                if !out.is_empty() {
+                    out.push('.');
+                }
+                out.push_str(k);
+            }
+            Seg::Index(_) => out.push_str("[]"),
+        }
+    }
+    out
+}
+
+/// Inserts `key = "value"` into the table at `path`, spanned like that table.
+fn insert(table: &mut DeTable<'_>, path: &[Seg], key: &str, value: &str) -> bool {
+    fn table_at<'a, 'i>(table: &'a mut DeTable<'i>, path: &[Seg]) -> Option<&'a mut DeTable<'i>> {
+        let mut value: Option<&'a mut DeValue<'i>> = None;
+        let mut current = Some(table);
+        for seg in path {
+            let next = match (seg, current.take(), value.take()) {
+                (Seg::Key(k), Some(t), _) => t.get_mut(k.as_str())?.get_mut(),
+                (Seg::Index(i), _, Some(DeValue::Array(items))) => items.get_mut(*i)?.get_mut(),
+                _ => return None,
+            };
+            match next {
+                DeValue::Table(t) => current = Some(t),
+                other => value = Some(other),
+            }
+        }
+        current
+    }
+    // The table's own span, for the line of anything that points at the stand-in.
+    let span = match path.split_last() {
+        None => 0..0,
+        Some(_) => {
+            let mut nodes = Vec::new();
+            flatten(table, &[], &mut nodes);
+            match nodes.into_iter().find(|n| n.path == path) {
+                Some(n) => n.value,
+                None => return false,
+            }
+        }
+    };
+    let Some(target) = table_at(table, path) else {
+        return false;
+    };
+    target.insert(
+        Spanned::new(span.clone(), std::borrow::Cow::Owned(key.to_owned())),
+        Spanned::new(
+            span,
+            DeValue::String(std::borrow::Cow::Owned(value.to_owned())),
+        ),
+    );
+    true
+}
+
+/// What a recovering deserialization found.
+#[derive(Debug)]
+pub(crate) struct Recovered<T> {
+    /// The value, when the tree could be repaired far enough to build one.
+    pub(crate) value: Option<T>,
+    /// Every error, placed.
+    pub(crate) errors: Vec<ConfigError>,
+    /// The keys that stand-ins were put in for; what validate says about them is moot.
+    pub(crate) stood_in: Vec<String>,
 }
 
 /// A parsed config text: the spanned tree and where it came from.
@@ -275,12 +348,22 @@ impl<'i> Source<'i> {
             .count()
     }
 
-    /// Deserializes `T`, recovering past each error; the value is `None` when an error could
-    /// not be removed from the tree (then the errors found so far are all there is).
-    pub(crate) fn deserialize<T: DeserializeOwned>(&self) -> (Option<T>, Vec<ConfigError>) {
+    /// Deserializes `T`, recovering past each error. A missing required key whose pattern
+    /// (`route[].name`) is in `stand_ins` gets that value put in, so the rest of its table is
+    /// still built and validated; any other missing key removes its table.
+    pub(crate) fn deserialize<T: DeserializeOwned>(
+        &self,
+        stand_ins: &[(&str, &str)],
+    ) -> Recovered<T> {
         let mut work = self.root.clone();
         let mut errors = Vec::new();
         let mut removed: Vec<Vec<Seg>> = Vec::new();
+        let mut stood_in: Vec<Vec<Seg>> = Vec::new();
+        let done = |value, errors, stood_in: Vec<Vec<Seg>>| Recovered {
+            value,
+            errors,
+            stood_in: stood_in.iter().map(|p| render(p)).collect(),
+        };
         loop {
             if errors.len() >= MAX_ERRORS {
                 // Each round re-reads the tree: a file of thousands of bad keys would take
@@ -291,11 +374,11 @@ impl<'i> Source<'i> {
                     line: None,
                     message: format!("stopped after {MAX_ERRORS} errors"),
                 });
-                return (None, errors);
+                return done(None, errors, stood_in);
             }
             let attempt = T::deserialize(toml::de::Deserializer::from(work.clone()));
             let error = match attempt {
-                Ok(value) => return (Some(value), errors),
+                Ok(value) => return done(Some(value), errors, stood_in),
                 Err(e) => e,
             };
             let span = error.span();
@@ -309,10 +392,10 @@ impl<'i> Source<'i> {
                     line: span.map(|s| self.line_at(s.start)),
                     message: error.message().to_owned(),
                 });
-                return (None, errors);
+                return done(None, errors, stood_in);
             };
             let mut key = node.clone();
-            let message = reword(&mut key, error.message());
+            let (message, missing) = reword(&mut key, error.message());
             // A required key that was removed for being wrong is then missing too; its first
             // error is the one that says what is wrong with it.
             if !removed.contains(&key) {
@@ -323,8 +406,18 @@ impl<'i> Source<'i> {
                     message,
                 });
             }
+            if missing && !stood_in.contains(&key) {
+                let wanted = pattern(&key);
+                let stand_in = stand_ins.iter().find(|(p, _)| *p == wanted);
+                if let (Some((_, value)), Some(Seg::Key(field))) = (stand_in, key.last())
+                    && insert(work.get_mut(), &node, field, value)
+                {
+                    stood_in.push(key);
+                    continue;
+                }
+            }
             if !remove(work.get_mut(), &node) {
-                return (None, errors);
+                return done(None, errors, stood_in);
             }
             removed.push(node);
         }

@@ -196,6 +196,48 @@ fn a_missing_required_key_is_refused_at_its_table() {
 }
 
 #[test]
+fn a_missing_required_key_does_not_hide_the_other_errors_of_its_section() {
+    let text = "\
+[vehicle]
+adress = \"udpin:0.0.0.0:14550\"
+command_retries = 50
+[vehicle.signing]
+key_hex = \"xyz\"
+[[route]]
+address = \"udpin:0.0.0.0:14551\"
+[[route]]
+name = \"gcs\"
+address = \"udpin:0.0.0.0:14551\"
+";
+    let e = errors(text);
+    assert_error(&e, "vehicle.address", 1, "required key is missing");
+    assert_error(&e, "vehicle.adress", 2, "unknown key");
+    assert_error(&e, "vehicle.command_retries", 3, "allowed 0..=20");
+    assert_error(&e, "vehicle.signing.key_hex", 5, "exactly 64");
+    assert_error(&e, "route[0].name", 6, "required key is missing");
+    assert_error(
+        &e,
+        "route[1].address",
+        10,
+        "route[0].address already claims",
+    );
+    assert_eq!(
+        e.len(),
+        6,
+        "nothing is reported about the values put in for the missing keys:\n{}",
+        list(&e)
+    );
+}
+
+#[test]
+fn a_required_key_refused_for_its_value_is_not_also_reported_missing() {
+    let e = errors("[vehicle]\naddress = \"udp:0.0.0.0:14550\"\ncommand_retries = 99\n");
+    assert_error(&e, "vehicle.address", 2, "unknown scheme");
+    assert_error(&e, "vehicle.command_retries", 3, "out of range");
+    assert_eq!(e.len(), 2, "{}", list(&e));
+}
+
+#[test]
 fn an_unknown_enum_value_is_refused_with_the_known_ones() {
     let e = errors("[mcap]\ncompression = \"lz4\"\n");
     assert_error(&e, "mcap.compression", 2, "unknown variant `lz4`");
@@ -353,10 +395,11 @@ compression = \"brotli\"
     assert_error(&e, "vehicle.system_id", 7, "invalid type");
     assert_error(&e, "vehicle.link_timeout_ms", 8, "out of range");
     assert_error(&e, "route[0].address", 12, "already claims");
+    assert_error(&e, "route[1].name", 15, "already used by route[0]");
     assert_error(&e, "route[1].address", 16, "no `:port`");
     assert_error(&e, "mcap.chunk_size_kb", 19, "allowed 16..=65536");
     assert_error(&e, "mcap.compression", 20, "unknown variant");
-    assert_eq!(e.len(), 8, "no more and no fewer:\n{}", list(&e));
+    assert_eq!(e.len(), 9, "no more and no fewer:\n{}", list(&e));
     let lines: Vec<_> = e.iter().map(|e| e.line).collect();
     let mut sorted = lines.clone();
     sorted.sort();
