@@ -1,5 +1,7 @@
 //! `[daemon]`: who this daemon is and how long it may take to stop.
 
+use std::time::Duration;
+
 use serde::{Deserialize, Serialize};
 
 use crate::check::{Scope, check_name};
@@ -30,6 +32,11 @@ impl Default for DaemonConfig {
 }
 
 impl DaemonConfig {
+    /// `shutdown_deadline_ms` as a duration.
+    pub fn shutdown_deadline(&self) -> Duration {
+        Duration::from_millis(self.shutdown_deadline_ms)
+    }
+
     pub(crate) fn validate(&self, scope: &mut Scope<'_>) {
         check_name(scope, "vehicle_name", &self.vehicle_name);
         // Below 100 ms a logger cannot finalize a file; above a minute the daemon looks hung.

@@ -1,6 +1,7 @@
 //! `[mcap]`: the MCAP log of every run — bus messages and raw MAVLink frames.
 
 use std::path::PathBuf;
+use std::time::Duration;
 
 use serde::{Deserialize, Serialize};
 
@@ -68,6 +69,21 @@ impl Default for McapConfig {
 }
 
 impl McapConfig {
+    /// `max_file_size_mb` in bytes (MiB).
+    pub fn max_file_size_bytes(&self) -> u64 {
+        self.max_file_size_mb.saturating_mul(1024 * 1024)
+    }
+
+    /// `max_file_duration_s` as a duration.
+    pub fn max_file_duration(&self) -> Duration {
+        Duration::from_secs(self.max_file_duration_s)
+    }
+
+    /// `chunk_size_kb` in bytes (KiB).
+    pub fn chunk_size_bytes(&self) -> u64 {
+        self.chunk_size_kb.saturating_mul(1024)
+    }
+
     pub(crate) fn validate(&self, scope: &mut Scope<'_>) {
         if self.dir.as_os_str().is_empty() {
             scope.fail(

@@ -4,6 +4,8 @@
 //! wait by `restart_backoff_multiplier` up to `restart_max_backoff_ms`, and a link that has run
 //! for `restart_reset_after_ms` without failing starts over from the initial backoff.
 
+use std::time::Duration;
+
 use serde::{Deserialize, Serialize};
 
 use crate::check::{Above, Scope};
@@ -47,6 +49,21 @@ impl Default for SupervisorConfig {
 }
 
 impl SupervisorConfig {
+    /// `restart_initial_backoff_ms` as a duration.
+    pub fn restart_initial_backoff(&self) -> Duration {
+        Duration::from_millis(self.restart_initial_backoff_ms)
+    }
+
+    /// `restart_max_backoff_ms` as a duration.
+    pub fn restart_max_backoff(&self) -> Duration {
+        Duration::from_millis(self.restart_max_backoff_ms)
+    }
+
+    /// `restart_reset_after_ms` as a duration.
+    pub fn restart_reset_after(&self) -> Duration {
+        Duration::from_millis(self.restart_reset_after_ms)
+    }
+
     pub(crate) fn validate(&self, scope: &mut Scope<'_>) {
         // 0 would restart a failing link in a busy loop, and 0 times any factor stays 0.
         scope.range(

@@ -4,6 +4,7 @@
 //! is there, `address` is required; everything else has the default a PX4 vehicle expects.
 
 use std::fmt;
+use std::time::Duration;
 
 use serde::{Deserialize, Serialize};
 
@@ -112,6 +113,15 @@ fn default_critical() -> bool {
     true
 }
 
+/// The period of a positive, finite rate; `None` for anything else.
+fn period(rate_hz: f64) -> Option<Duration> {
+    if rate_hz > 0.0 {
+        Duration::try_from_secs_f64(1.0 / rate_hz).ok()
+    } else {
+        None
+    }
+}
+
 impl VehicleConfig {
     /// A vehicle link at `address` with every other key at its default.
     pub fn new(address: MavAddress) -> Self {
@@ -130,6 +140,32 @@ impl VehicleConfig {
             critical: true,
             signing: None,
         }
+    }
+
+    /// Time between our heartbeats. For a rate that validation would refuse (0, negative,
+    /// NaN: only in a hand-built config) this is the default 1 s period.
+    pub fn heartbeat_period(&self) -> Duration {
+        period(self.heartbeat_rate_hz).unwrap_or(Duration::from_secs(1))
+    }
+
+    /// Time between our TIMESYNC requests; `None` when they are off (`timesync_rate_hz = 0`).
+    pub fn timesync_period(&self) -> Option<Duration> {
+        period(self.timesync_rate_hz)
+    }
+
+    /// `link_timeout_ms` as a duration.
+    pub fn link_timeout(&self) -> Duration {
+        Duration::from_millis(self.link_timeout_ms)
+    }
+
+    /// `timesync_max_rtt_ms` as a duration.
+    pub fn timesync_max_rtt(&self) -> Duration {
+        Duration::from_millis(self.timesync_max_rtt_ms)
+    }
+
+    /// `command_timeout_ms` as a duration.
+    pub fn command_timeout(&self) -> Duration {
+        Duration::from_millis(self.command_timeout_ms)
     }
 
     pub(crate) fn validate(&self, scope: &mut Scope<'_>) {
@@ -275,6 +311,20 @@ mod tests {
                 found: 'é'
             })
         );
+    }
+
+    #[test]
+    fn rates_become_periods_and_a_zero_timesync_rate_turns_it_off() {
+        let mut v = VehicleConfig::new("udpin:0.0.0.0:14550".parse().unwrap());
+        assert_eq!(v.heartbeat_period(), Duration::from_secs(1));
+        assert_eq!(v.timesync_period(), Some(Duration::from_millis(100)));
+        v.timesync_rate_hz = 0.0;
+        assert_eq!(v.timesync_period(), None);
+        v.heartbeat_rate_hz = f64::NAN;
+        assert_eq!(v.heartbeat_period(), Duration::from_secs(1));
+        v.heartbeat_rate_hz = 4.0;
+        assert_eq!(v.heartbeat_period(), Duration::from_millis(250));
+        assert_eq!(v.link_timeout(), Duration::from_millis(3000));
     }
 
     #[test]
