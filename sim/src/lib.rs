@@ -3,11 +3,15 @@
 //! them in-process as fast as the CPU allows; in `sitl/` (feature `sitl`, later), the I/O layer
 //! that runs the simulated vehicle over MAVLink. The daemon talks to it only over protocols.
 //!
-//! Map: [`dynamics`] (physics), [`wind`], [`fixtures`] (reference airframes), [`math`].
+//! Map: [`dynamics`] (physics), [`wind`], [`fixtures`] (reference airframes), [`params`] (the PX4
+//! parameter store), [`control`] (the cascade), [`estimator`] (the EKF2 stand-in), [`math`].
 
+pub mod control;
 pub mod dynamics;
+pub mod estimator;
 pub mod fixtures;
 pub mod math;
+pub mod params;
 pub mod wind;
 
 pub use dynamics::{Airframe, AirframeError, BodyState, Environment, Physics, RigAxis};
