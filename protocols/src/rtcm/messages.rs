@@ -398,7 +398,7 @@ mod tests {
             non_physical: false,
             single_receiver_oscillator: true,
             quarter_cycle: 0,
-            ecef_m: [4_027_893.6719, 307_045.9064, 4_919_475.1704],
+            ecef_m: [4_027_893.671_9, 307_045.906_4, 4_919_475.170_4],
             antenna_height_m: None,
         }
     }
