@@ -488,12 +488,13 @@ fn refusal(
             limit: settings.rotor_limit,
         };
     }
-    // The lightest-effort count that fits: the most modules the parcel takes.
-    let Some(best) = candidates.iter().filter(|c| c.fits).min_by(|a, b| {
-        let ka = a.peak_effort.unwrap_or(a.e_h);
-        let kb = b.peak_effort.unwrap_or(b.e_h);
-        ka.total_cmp(&kb)
-    }) else {
+    // The lightest-effort count that fits: the most modules the parcel takes (e_H falls with
+    // every pair added).
+    let Some(best) = candidates
+        .iter()
+        .filter(|c| c.fits)
+        .min_by(|a, b| a.e_h.total_cmp(&b.e_h))
+    else {
         return PlanError::Catalog("internal: no candidate".into());
     };
     if !centred && best.e_h <= settings.effort_threshold {
