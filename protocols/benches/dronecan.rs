@@ -77,11 +77,11 @@ fn bench(c: &mut Criterion) {
             let mut decoded = 0usize;
             for f in &frames {
                 now += Duration::from_micros(10);
-                if let Ok(Some(t)) = r.push(f, now) {
-                    if let Ok(Some(m)) = Message::decode(&t) {
-                        black_box(&m);
-                        decoded += 1;
-                    }
+                if let Ok(Some(t)) = r.push(f, now)
+                    && let Ok(Some(m)) = Message::decode(&t)
+                {
+                    black_box(&m);
+                    decoded += 1;
                 }
             }
             black_box(decoded)
@@ -101,11 +101,11 @@ fn bench(c: &mut Criterion) {
             for m in dec.feed(&text) {
                 if let Ok(SlcanMessage::Frame { frame, .. }) = m {
                     now += Duration::from_micros(10);
-                    if let Ok(Some(t)) = r.push(&frame, now) {
-                        if let Ok(Some(m)) = Message::decode(&t) {
-                            black_box(&m);
-                            decoded += 1;
-                        }
+                    if let Ok(Some(t)) = r.push(&frame, now)
+                        && let Ok(Some(m)) = Message::decode(&t)
+                    {
+                        black_box(&m);
+                        decoded += 1;
                     }
                 }
             }

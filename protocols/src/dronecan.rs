@@ -13,11 +13,12 @@
 //!   source, type and transfer id, timeouts with the caller's `now`, counted errors);
 //! - [`BatteryInfo`] and [`NodeStatus`] encode and decode, [`Message`] to dispatch by type.
 //!
-//! Why our own code and not the `dronecan` crate: that crate (0.2) is written for CAN node
-//! firmware, with its hardware side tied to the `fdcan` driver and STM32-HAL, and it brings no
-//! serialisation for BatteryInfo. What we need is a host-side, sans-IO receiver that takes time
-//! as a parameter, bounds its memory against a hostile bus and counts every fault, plus the two
-//! DSDL layouts; that is a few hundred lines, checked against pydronecan in the interop tests.
+//! Why our own code and not the `dronecan` crate: that crate is written for CAN node firmware
+//! (no_std, its hardware side behind `fdcan` / STM32-HAL features), and its message table
+//! (NodeStatus, GNSS, AHRS, air data and the like) has no BatteryInfo, which is the one message
+//! we need most. What we need is a host-side, sans-IO receiver that takes time as a parameter,
+//! bounds its memory against a hostile bus and counts every fault, plus the two DSDL layouts;
+//! that is a few hundred lines, checked byte for byte against pydronecan in the interop tests.
 //!
 //! Known limits: classic CAN only (no CAN FD framing or padding); one interface (no redundant
 //! bus deduplication); only the two message types above are decoded, others are reassembled

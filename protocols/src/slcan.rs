@@ -373,7 +373,8 @@ impl SlcanDecoder {
     }
 
     /// Reads `bytes`, yielding every message or error they complete. A partial line at the end
-    /// waits for the next call.
+    /// waits for the next call. Run the iterator to its end: bytes it has not reached when it is
+    /// dropped are not read.
     pub fn feed<'d, 'b>(&'d mut self, bytes: &'b [u8]) -> Feed<'d, 'b> {
         Feed {
             decoder: self,

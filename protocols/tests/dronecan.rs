@@ -138,6 +138,13 @@ fn the_golden_battery_frames_reassemble_and_decode_to_the_golden_value() {
 }
 
 #[test]
+fn the_crc_of_the_signature_alone_is_pydronecans_base_crc() {
+    // pydronecan 1.0.27: get_dronecan_data_type(..).base_crc.
+    assert_eq!(transfer_crc(BATTERY_INFO_SIGNATURE, &[]), 0xF674);
+    assert_eq!(transfer_crc(NODE_STATUS_SIGNATURE, &[]), 0xBE5F);
+}
+
+#[test]
 fn the_transfer_crc_is_seeded_with_the_data_type_signature() {
     let payload = golden_battery().encode().unwrap();
     assert_eq!(transfer_crc(BATTERY_INFO_SIGNATURE, &payload), 0x4CF5);

@@ -14,7 +14,8 @@
 //! dropped; their number, and every other fault, is counted in [`ReassemblyStats`]. The session
 //! table is bounded so that a hostile or broken bus cannot grow memory without limit.
 //!
-//! Known limits: no redundant-interface deduplication (one bus), no CAN FD framing.
+//! Known limits: no redundant-interface deduplication (one bus), no CAN FD framing; frames
+//! before the last are not required to be full (pydronecan does not require it either).
 
 use std::collections::HashMap;
 use std::time::Duration;
