@@ -15,3 +15,15 @@ pub use timesync::{TimesyncEstimator, TimesyncUpdate};
 
 /// The common dialect, as every module here uses it.
 pub use mavlink::dialects::common;
+
+/// A message's MAVLink id.
+pub fn message_id(msg: &common::MavMessage) -> u32 {
+    use mavlink::Message as _;
+    msg.message_id()
+}
+
+/// A message's MAVLink name ("HEARTBEAT").
+pub fn message_name(msg: &common::MavMessage) -> &'static str {
+    use mavlink::Message as _;
+    msg.message_name()
+}

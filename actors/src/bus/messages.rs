@@ -1,0 +1,343 @@
+//! The message types of the bus. Each is plain data: what an actor received or decided.
+//!
+//! Every type can describe itself for the logs ([`LogJson`]): a JSON schema and a JSON encoding.
+//! Types with a Foxglove schema that fits use its name and field layout (`foxglove.Log`); the
+//! rest use a schema generated from the Rust type, named `parcelgcs.<Type>`.
+
+use base64::Engine as _;
+use schemars::JsonSchema;
+use serde::Serialize;
+
+/// How a message is written to the logs.
+pub trait LogJson: Serialize + JsonSchema {
+    fn schema_name() -> &'static str;
+    fn json_schema() -> String {
+        serde_json::to_string(&schemars::schema_for!(Self)).unwrap_or_else(|_| "{}".into())
+    }
+    fn log_json(&self, _wall_ns: u64) -> serde_json::Value {
+        serde_json::to_value(self).unwrap_or(serde_json::Value::Null)
+    }
+    /// The topic of this one message where a type splits into several (raw MAVLink frames by
+    /// direction); `None` for the type's own topic.
+    fn instance_topic(&self) -> Option<&'static str> {
+        None
+    }
+}
+
+macro_rules! plain_schema {
+    ($($ty:ident),* $(,)?) => {
+        $(impl LogJson for $ty {
+            fn schema_name() -> &'static str {
+                concat!("parcelgcs.", stringify!($ty))
+            }
+        })*
+    };
+}
+
+plain_schema!(
+    LinkEvent,
+    VehicleState,
+    SysStatus,
+    Attitude,
+    LocalPosition,
+    GlobalPosition,
+    GpsRaw,
+    VehicleBattery,
+    StatusText,
+    CommandAckEvent,
+    ParamValueEvent,
+    TimesyncEstimate,
+    CommandOutcome,
+    LinkStats,
+    SupervisorEvent,
+    LoggerStats,
+);
+
+/// The vehicle's heartbeat came or went.
+#[derive(Debug, Clone, PartialEq, Serialize, JsonSchema)]
+pub struct LinkEvent {
+    pub up: bool,
+    pub system_id: u8,
+    /// Why the state changed ("heartbeat received", "no heartbeat for 3000 ms", ...).
+    pub reason: String,
+}
+
+/// The vehicle's state from its HEARTBEAT.
+#[derive(Debug, Clone, PartialEq, Serialize, JsonSchema)]
+pub struct VehicleState {
+    pub system_id: u8,
+    pub component_id: u8,
+    pub armed: bool,
+    /// PX4 flight mode decoded from `custom_mode` ("POSCTL", "OFFBOARD", "AUTO.MISSION", ...).
+    pub mode: String,
+    pub custom_mode: u32,
+    pub base_mode: u8,
+    /// MAV_STATE as its number (3 standby, 4 active, ...).
+    pub system_status: u8,
+    pub autopilot: u8,
+    pub vehicle_type: u8,
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, JsonSchema)]
+pub struct SysStatus {
+    pub voltage_battery_v: f32,
+    /// Negative when the autopilot does not measure it.
+    pub current_battery_a: f32,
+    /// -1 when unknown.
+    pub battery_remaining_pct: i8,
+    pub load_pct: f32,
+    pub drop_rate_comm_pct: f32,
+    pub errors_comm: u16,
+    pub sensors_present: u32,
+    pub sensors_enabled: u32,
+    pub sensors_health: u32,
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, JsonSchema)]
+pub struct Attitude {
+    pub time_boot_ms: u32,
+    pub roll_rad: f32,
+    pub pitch_rad: f32,
+    pub yaw_rad: f32,
+    pub rollspeed_rad_s: f32,
+    pub pitchspeed_rad_s: f32,
+    pub yawspeed_rad_s: f32,
+}
+
+/// LOCAL_POSITION_NED.
+#[derive(Debug, Clone, PartialEq, Serialize, JsonSchema)]
+pub struct LocalPosition {
+    pub time_boot_ms: u32,
+    pub x_m: f32,
+    pub y_m: f32,
+    pub z_m: f32,
+    pub vx_m_s: f32,
+    pub vy_m_s: f32,
+    pub vz_m_s: f32,
+}
+
+/// GLOBAL_POSITION_INT, in SI units.
+#[derive(Debug, Clone, PartialEq, Serialize, JsonSchema)]
+pub struct GlobalPosition {
+    pub time_boot_ms: u32,
+    pub lat_deg: f64,
+    pub lon_deg: f64,
+    pub alt_msl_m: f32,
+    pub relative_alt_m: f32,
+    pub vx_m_s: f32,
+    pub vy_m_s: f32,
+    pub vz_m_s: f32,
+    /// None when the vehicle does not know it (65535 on the wire).
+    pub heading_deg: Option<f32>,
+}
+
+/// GPS_RAW_INT.
+#[derive(Debug, Clone, PartialEq, Serialize, JsonSchema)]
+pub struct GpsRaw {
+    pub time_usec: u64,
+    /// GPS_FIX_TYPE: 3 = 3D, 5 = RTK float, 6 = RTK fixed.
+    pub fix_type: u8,
+    pub lat_deg: f64,
+    pub lon_deg: f64,
+    pub alt_msl_m: f32,
+    pub eph_m: Option<f32>,
+    pub epv_m: Option<f32>,
+    pub satellites_visible: Option<u8>,
+}
+
+/// BATTERY_STATUS of one battery instance the autopilot reports.
+#[derive(Debug, Clone, PartialEq, Serialize, JsonSchema)]
+pub struct VehicleBattery {
+    pub id: u8,
+    /// Cell voltages that the autopilot reports (cells 1–14), volts.
+    pub cell_voltages_v: Vec<f32>,
+    pub current_a: Option<f32>,
+    pub remaining_pct: Option<i8>,
+    pub temperature_c: Option<f32>,
+    pub current_consumed_mah: Option<i32>,
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, JsonSchema)]
+pub struct StatusText {
+    /// MAV_SEVERITY: 0 emergency … 7 debug.
+    pub severity: u8,
+    pub text: String,
+}
+
+/// A COMMAND_ACK as it arrived.
+#[derive(Debug, Clone, PartialEq, Serialize, JsonSchema)]
+pub struct CommandAckEvent {
+    pub command: u16,
+    /// MAV_RESULT as its number (0 accepted, 2 denied, 4 failed, ...).
+    pub result: u8,
+    pub progress: u8,
+}
+
+/// A PARAM_VALUE as it arrived.
+#[derive(Debug, Clone, PartialEq, Serialize, JsonSchema)]
+pub struct ParamValueEvent {
+    pub name: String,
+    pub value: f32,
+    /// MAV_PARAM_TYPE as its number.
+    pub param_type: u8,
+    pub index: u16,
+    pub count: u16,
+}
+
+/// The vehicle link's estimate of the vehicle clock, from its own TIMESYNC exchange.
+#[derive(Debug, Clone, PartialEq, Serialize, JsonSchema)]
+pub struct TimesyncEstimate {
+    /// Vehicle clock minus our clock, nanoseconds.
+    pub offset_ns: i64,
+    pub rtt_ns: u64,
+    pub converged: bool,
+    /// Exchanges whose round trip exceeded the limit and were discarded.
+    pub discarded_high_rtt: u64,
+}
+
+/// What became of a command the daemon sent.
+#[derive(Debug, Clone, PartialEq, Serialize, JsonSchema)]
+pub struct CommandOutcome {
+    pub command: u16,
+    /// "accepted", "denied", "failed", "unsupported", "temporarily_rejected", "cancelled",
+    /// "timeout", "link_down".
+    pub result: String,
+    pub attempts: u32,
+    pub requested_by: String,
+}
+
+/// Counters of a MAVLink link, published once a second.
+#[derive(Debug, Clone, PartialEq, Serialize, JsonSchema)]
+pub struct LinkStats {
+    pub link: String,
+    pub frames_in: u64,
+    pub frames_out: u64,
+    pub bytes_in: u64,
+    pub bytes_out: u64,
+    pub bad_crc: u64,
+    pub bad_signature: u64,
+    pub unknown_message: u64,
+    pub garbage_bytes: u64,
+    pub filtered: u64,
+    pub send_errors: u64,
+}
+
+/// Which way a raw MAVLink frame went.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, JsonSchema)]
+#[serde(rename_all = "lowercase")]
+pub enum Direction {
+    /// Received from the link.
+    In,
+    /// Sent on the link.
+    Out,
+}
+
+/// A raw MAVLink frame, exactly as it crossed a link: what lets a flight replay losslessly.
+#[derive(Debug, Clone, PartialEq, Serialize, JsonSchema)]
+pub struct MavlinkFrame {
+    /// The link's name: "vehicle" or a route's name.
+    pub link: String,
+    pub direction: Direction,
+    pub system_id: u8,
+    pub component_id: u8,
+    pub msg_id: u32,
+    /// The whole frame, header to signature.
+    #[serde(serialize_with = "as_base64")]
+    #[schemars(with = "String", extend("contentEncoding" = "base64"))]
+    pub bytes: Vec<u8>,
+}
+
+fn as_base64<S: serde::Serializer>(bytes: &[u8], s: S) -> Result<S::Ok, S::Error> {
+    s.serialize_str(&base64::engine::general_purpose::STANDARD.encode(bytes))
+}
+
+impl LogJson for MavlinkFrame {
+    fn schema_name() -> &'static str {
+        "parcelgcs.MavlinkFrame"
+    }
+    fn instance_topic(&self) -> Option<&'static str> {
+        Some(match self.direction {
+            Direction::In => "/mavlink/in",
+            Direction::Out => "/mavlink/out",
+        })
+    }
+}
+
+/// What the supervisor did.
+#[derive(Debug, Clone, PartialEq, Serialize, JsonSchema)]
+pub struct SupervisorEvent {
+    pub actor: String,
+    /// "started", "stopped", "failed", "restarting", "escalated", "straggler".
+    pub kind: String,
+    pub detail: String,
+    pub restarts: u32,
+    pub backoff_ms: Option<u64>,
+}
+
+/// A log line of the daemon (from tracing).
+#[derive(Debug, Clone, PartialEq, Serialize, JsonSchema)]
+pub struct LogLine {
+    /// "TRACE", "DEBUG", "INFO", "WARN", "ERROR".
+    pub level: String,
+    pub target: String,
+    pub message: String,
+    pub file: Option<String>,
+    pub line: Option<u32>,
+}
+
+impl LogJson for LogLine {
+    /// Foxglove's `foxglove.Log`: timestamp, level (1 debug … 5 fatal), message, name, file, line.
+    fn schema_name() -> &'static str {
+        "foxglove.Log"
+    }
+    fn json_schema() -> String {
+        serde_json::json!({
+            "title": "foxglove.Log",
+            "description": "A log message",
+            "type": "object",
+            "properties": {
+                "timestamp": {
+                    "type": "object",
+                    "properties": { "sec": { "type": "integer", "minimum": 0 },
+                                    "nsec": { "type": "integer", "minimum": 0, "maximum": 999999999 } }
+                },
+                "level": { "type": "integer",
+                           "description": "0 unknown, 1 debug, 2 info, 3 warning, 4 error, 5 fatal" },
+                "message": { "type": "string" },
+                "name": { "type": "string" },
+                "file": { "type": "string" },
+                "line": { "type": "integer", "minimum": 0 }
+            }
+        })
+        .to_string()
+    }
+    fn log_json(&self, wall_ns: u64) -> serde_json::Value {
+        let level = match self.level.as_str() {
+            "TRACE" | "DEBUG" => 1,
+            "INFO" => 2,
+            "WARN" => 3,
+            "ERROR" => 4,
+            _ => 0,
+        };
+        serde_json::json!({
+            "timestamp": { "sec": wall_ns / 1_000_000_000, "nsec": wall_ns % 1_000_000_000 },
+            "level": level,
+            "message": self.message,
+            "name": self.target,
+            "file": self.file.clone().unwrap_or_default(),
+            "line": self.line.unwrap_or(0),
+        })
+    }
+}
+
+/// Counters of a logger, published periodically and at the end of a run.
+#[derive(Debug, Clone, PartialEq, Serialize, JsonSchema)]
+pub struct LoggerStats {
+    pub logger: String,
+    pub written: u64,
+    /// Messages lost because the logger fell behind the bus.
+    pub dropped: u64,
+    pub bytes: u64,
+    pub files: u32,
+    pub errors: u64,
+}
