@@ -8,13 +8,14 @@
 //! What it owns: every line either side of the serial link sends, as [`SlcanMessage`]: frames
 //! `tIIIL<data>`, `TIIIIIIIIL<data>`, remote frames `rIIIL` / `RIIIIIIIIL` (each optionally
 //! followed by a 4-digit hex millisecond timestamp), the set-up commands `S0`..`S8`, `O`, `L`,
-//! `C`, `V` and their replies (`\r` for OK, BEL for an error, `z` / `Z` after a transmit, `Vhhss`).
+//! `C`, `V`, `F` and their replies (`\r` for OK, BEL for an error, `z` / `Z` after a transmit,
+//! `Vhhss`, `Fxx`).
 //! Lines end in CR (LF is accepted too). [`encode`] writes them, [`SlcanDecoder`] reads a byte
 //! stream: it never needs more than one line of memory, resynchronises at the next terminator or
 //! at a frame command buried in noise, and counts what it threw away.
 //!
 //! Bitrate codes follow the CANable firmware and python-can: `S7` is 750 kbit/s there, where
-//! Lawicel's own manual says 800 kbit/s. Known limits: CAN FD (`d`, `D`, `b`, `B`) and the
+//! Lawicel's manual and pydronecan say 800 kbit/s; avoid `S7` between mixed peers. Known limits: CAN FD (`d`, `D`, `b`, `B`) and the
 //! register-level `s` bit timing command are not supported and read as unknown commands.
 
 use crate::dronecan::{CanFrame, MAX_DATA_LEN};
@@ -103,13 +104,18 @@ pub enum SlcanMessage {
     Close,
     /// `V` alone: ask for the version.
     VersionRequest,
+    /// `F` alone: ask for (and clear) the status flags; pydronecan sends it when it opens.
+    StatusFlagsRequest,
+    /// `Fxx`: the status flags (bus errors, overruns) as the adapter reports them.
+    StatusFlags(u8),
     /// `Vhhss`: hardware and software version, four ASCII alphanumerics.
     Version([u8; 4]),
     /// `z` / `Z`: a transmitted standard / extended frame was queued.
     TxAck {
         extended: bool,
     },
-    /// A bare CR: command accepted.
+    /// A bare CR: from an adapter, "command accepted"; from a host, the empty command that
+    /// pydronecan and python-can send to reset the adapter's parser.
     Ok,
     /// BEL: command refused.
     Error,
@@ -169,6 +175,11 @@ pub fn encode(msg: &SlcanMessage, out: &mut Vec<u8>) {
         SlcanMessage::ListenOnly => out.push(b'L'),
         SlcanMessage::Close => out.push(b'C'),
         SlcanMessage::VersionRequest => out.push(b'V'),
+        SlcanMessage::StatusFlagsRequest => out.push(b'F'),
+        SlcanMessage::StatusFlags(flags) => {
+            out.push(b'F');
+            push_hex(out, (*flags).into(), 2);
+        }
         SlcanMessage::Version(code) => {
             out.push(b'V');
             out.extend_from_slice(code);
@@ -308,6 +319,11 @@ pub fn parse_line(line: &[u8]) -> Result<SlcanMessage, SlcanError> {
         b'O' => exact(1, SlcanMessage::Open),
         b'L' => exact(1, SlcanMessage::ListenOnly),
         b'C' => exact(1, SlcanMessage::Close),
+        b'F' => match line.len() {
+            1 => Ok(SlcanMessage::StatusFlagsRequest),
+            3 => Ok(SlcanMessage::StatusFlags(hex_at(line, 1, 2, command)? as u8)),
+            len => Err(SlcanError::BadLength { command, len }),
+        },
         b'z' => exact(1, SlcanMessage::TxAck { extended: false }),
         b'Z' => exact(1, SlcanMessage::TxAck { extended: true }),
         b'V' => match line {

@@ -621,6 +621,8 @@ fn slcan_setup_commands_and_replies_round_trip() {
         SlcanMessage::Close,
         SlcanMessage::VersionRequest,
         SlcanMessage::Version(*b"1013"),
+        SlcanMessage::StatusFlagsRequest,
+        SlcanMessage::StatusFlags(0xA5),
         SlcanMessage::TxAck { extended: true },
         SlcanMessage::TxAck { extended: false },
         SlcanMessage::Ok,
@@ -630,7 +632,7 @@ fn slcan_setup_commands_and_replies_round_trip() {
     for m in &messages {
         slcan::encode(m, &mut out);
     }
-    assert_eq!(out, b"S0\rS8\rO\rL\rC\rV\rV1013\rZ\rz\r\r\x07");
+    assert_eq!(out, b"S0\rS8\rO\rL\rC\rV\rV1013\rF\rFA5\rZ\rz\r\r\x07");
     let mut dec = SlcanDecoder::new();
     let back: Vec<_> = dec.feed(&out).map(Result::unwrap).collect();
     assert_eq!(back, messages);
@@ -858,21 +860,15 @@ fn a_candump_log_replays_through_the_reassembler() {
 // ---------------------------------------------------------------------------------------------
 // Interop with pydronecan and python-can
 
-/// Reassembles and decodes "ID DATA" hex lines with pydronecan's own transport classes and
-/// prints one "key=value ..." line per transfer.
-const PYDRONECAN_DECODE: &str = r#"
-import sys, dronecan
+/// A Python function `describe(transfer)` that prints one "key=value ..." line for a decoded
+/// pydronecan transfer; shared by the scripts below.
+macro_rules! py_describe {
+    () => {
+        r#"
+import dronecan
 from dronecan import transport
-mgr = transport.TransferManager()
-for line in sys.stdin.read().split("\n"):
-    if not line.strip():
-        continue
-    mid, data = line.split()
-    frames = mgr.receive_frame(transport.Frame(int(mid, 16), bytes.fromhex(data)))
-    if not frames:
-        continue
-    t = transport.Transfer()
-    t.from_frames(frames)
+
+def describe(t):
     m = t.payload
     head = "src=%d tid=%d prio=%d" % (t.source_node_id, t.transfer_id, t.transfer_priority)
     name = dronecan.get_dronecan_data_type(m).full_name
@@ -881,13 +877,34 @@ for line in sys.stdin.read().split("\n"):
             m.temperature, m.voltage, m.current, m.average_power_10sec, m.remaining_capacity_wh,
             m.full_charge_capacity_wh, m.hours_to_full_charge, m.status_flags, m.state_of_health_pct,
             m.state_of_charge_pct, m.state_of_charge_pct_stdev, m.battery_id, m.model_instance_id,
-            bytes(m.model_name).hex() or "-"))
+            bytes(m.model_name).hex() or "-"), flush=True)
     elif name == "uavcan.protocol.NodeStatus":
         print("node", head, "uptime=%d health=%d mode=%d sub_mode=%d vendor=%d" % (
-            m.uptime_sec, m.health, m.mode, m.sub_mode, m.vendor_specific_status_code))
+            m.uptime_sec, m.health, m.mode, m.sub_mode, m.vendor_specific_status_code), flush=True)
     else:
-        print("other", name)
-"#;
+        print("other", name, flush=True)
+"#
+    };
+}
+
+/// Reassembles and decodes "ID DATA" hex lines with pydronecan's own transport classes and
+/// prints one line per transfer.
+const PYDRONECAN_DECODE: &str = concat!(
+    py_describe!(),
+    r#"
+import sys
+mgr = transport.TransferManager()
+for line in sys.stdin.read().split("\n"):
+    if not line.strip():
+        continue
+    mid, data = line.split()
+    frames = mgr.receive_frame(transport.Frame(int(mid, 16), bytes.fromhex(data)))
+    if frames:
+        t = transport.Transfer()
+        t.from_frames(frames)
+        describe(t)
+"#
+);
 
 /// Encodes 16 modules' BatteryInfo and NodeStatus with pydronecan, interleaves their frames as
 /// a bus would, and prints "F id data" per frame and "E ..." (pydronecan's own decoding of each
@@ -1256,6 +1273,145 @@ fn python_can_reads_our_slcan_output_over_a_pty_and_we_read_its() {
     }
     assert_eq!(rx, ours, "python-can read every frame as we wrote it");
     assert_eq!(dec.stats().errors, 0);
+}
+
+/// Runs pydronecan's own SLCAN driver on the slave side of a pty pair while this script plays
+/// the adapter's command side on the master (an OK for each set-up command). Reports the set-up
+/// lines the driver wrote, hands it our SLCAN bytes (stdin) and prints every transfer it
+/// decodes, then has the driver send a BatteryInfo and a NodeStatus encoded by pydronecan and
+/// prints the SLCAN bytes it wrote for them ("TX"), with pydronecan's reading of each ("E").
+const PYDRONECAN_SLCAN: &str = concat!(
+    py_describe!(),
+    r#"
+import os, sys, threading
+from dronecan.driver.slcan import SLCAN
+from dronecan.driver.common import CANFrame
+ours = sys.stdin.buffer.read()
+master, slave = os.openpty()
+written = bytearray()
+cond = threading.Condition()
+opened = [False]
+
+def adapter():
+    pending = b""
+    while True:
+        try:
+            chunk = os.read(master, 4096)
+        except OSError:
+            return
+        with cond:
+            written.extend(chunk)
+            cond.notify_all()
+        if not opened[0]:
+            pending += chunk
+            while b"\r" in pending:
+                line, pending = pending.split(b"\r", 1)
+                os.write(master, b"\r")
+                if line == b"F":
+                    opened[0] = True
+
+threading.Thread(target=adapter, daemon=True).start()
+drv = SLCAN(os.ttyname(slave), bitrate=1000000)
+with cond:
+    print("SETUP", bytes(written).hex(), flush=True)
+    del written[:]
+os.write(master, ours)
+mgr = transport.TransferManager()
+for _ in range(ours.count(b"\r")):
+    f = drv.receive(timeout=10)
+    if f is None:
+        raise SystemExit("pydronecan's slcan driver read nothing")
+    frames = mgr.receive_frame(transport.Frame(f.id, f.data))
+    if frames:
+        t = transport.Transfer()
+        t.from_frames(frames)
+        describe(t)
+m = dronecan.uavcan.equipment.power.BatteryInfo(temperature=310.5, voltage=14.1, current=33.3,
+    average_power_10sec=470.0, remaining_capacity_wh=12.5, full_charge_capacity_wh=80.0,
+    hours_to_full_charge=0.0, status_flags=1 | 32, state_of_health_pct=88, state_of_charge_pct=17,
+    state_of_charge_pct_stdev=4, battery_id=6, model_instance_id=606)
+m.model_name = "Tattu 4S 5200"
+n = dronecan.uavcan.protocol.NodeStatus(uptime_sec=99, health=2, mode=0, sub_mode=0, vendor_specific_status_code=7)
+sent = 0
+for payload, tid in ((m, 11), (n, 12)):
+    t = transport.Transfer(transfer_id=tid, source_node_id=66, payload=payload, transfer_priority=16)
+    frames = t.to_frames()
+    for f in frames:
+        drv.send_frame(CANFrame(f.message_id, f.bytes, True))
+        sent += 1
+    back = transport.Transfer()
+    back.from_frames(frames)
+    sys.stdout.write("E ")
+    describe(back)
+with cond:
+    if not cond.wait_for(lambda: written.count(b"\r") >= sent, timeout=10):
+        raise SystemExit("pydronecan's slcan driver wrote too little: %r" % bytes(written))
+    print("TX", bytes(written).hex(), flush=True)
+drv.close()
+"#
+);
+
+#[test]
+fn pydronecans_slcan_driver_and_ours_read_each_other() {
+    let mut bytes = Vec::new();
+    let sent = [
+        Message::BatteryInfo(module_battery(5)),
+        Message::NodeStatus(golden_node_status()),
+    ];
+    for (i, m) in sent.iter().enumerate() {
+        for f in m.to_frames(16, 21, i as u8).unwrap() {
+            slcan::encode_frame(&f, &mut bytes);
+        }
+    }
+    let out = run_python(PYDRONECAN_SLCAN, &bytes);
+    let text = String::from_utf8(out.stdout).unwrap();
+    let mut lines = text.lines();
+
+    // pydronecan opens an adapter with: an empty command, C, S8, O, F.
+    let setup = lines.next().unwrap().strip_prefix("SETUP ").unwrap();
+    let mut dec = SlcanDecoder::new();
+    let cmds: Vec<_> = dec.feed(&unhex(setup)).collect();
+    assert_eq!(
+        cmds,
+        vec![
+            Ok(SlcanMessage::Ok),
+            Ok(SlcanMessage::Close),
+            Ok(SlcanMessage::SetBitrate(Bitrate::Mbit1)),
+            Ok(SlcanMessage::Open),
+            Ok(SlcanMessage::StatusFlagsRequest),
+        ]
+    );
+
+    // It read our frames into both transfers.
+    let battery = fields(lines.next().unwrap());
+    assert_eq!(battery["src"], "21");
+    let ours = BatteryInfo::decode(&module_battery(5).encode().unwrap()).unwrap();
+    check_battery(&ours, &battery);
+    check_node(&golden_node_status(), &fields(lines.next().unwrap()));
+
+    // And we read what its driver wrote.
+    let expected_battery = fields(lines.next().unwrap());
+    let expected_node = fields(lines.next().unwrap());
+    let tx = lines.next().unwrap().strip_prefix("TX ").unwrap();
+    let mut r = reassembler();
+    let mut got = Vec::new();
+    for m in dec.feed(&unhex(tx)) {
+        let SlcanMessage::Frame { frame, .. } = m.unwrap() else {
+            panic!("only frames expected");
+        };
+        if let Some(t) = r.push(&frame, ms(0)).unwrap() {
+            assert_eq!(t.id.source_node_id, 66);
+            got.push(Message::decode(&t).unwrap().unwrap());
+        }
+    }
+    let [Message::BatteryInfo(b), Message::NodeStatus(n)] = &got[..] else {
+        panic!("a battery info and a node status expected, got {got:?}");
+    };
+    check_battery(b, &expected_battery);
+    assert_eq!(b.model_name_lossy(), "Tattu 4S 5200");
+    check_node(n, &expected_node);
+    assert_eq!(dec.stats().errors, 0);
+    assert!(lines.next().is_none());
 }
 
 // ---------------------------------------------------------------------------------------------
