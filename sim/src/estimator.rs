@@ -93,7 +93,7 @@ impl FilterState {
     fn predict(&mut self, s: &ImuSample, acc_noise: f64) {
         let dt = s.dt_s;
         let w = s.gyro_rad_s - self.gyro_bias;
-        self.q = self.q * UnitQuaternion::from_scaled_axis(w * dt);
+        self.q *= UnitQuaternion::from_scaled_axis(w * dt);
         let a = self.q * s.accel_m_s2 + Vector3::new(0.0, 0.0, ONE_G);
         self.p += self.v * dt + a * (0.5 * dt * dt);
         self.v += a * dt;
@@ -324,7 +324,7 @@ impl Estimator {
         }
         let e = Vector3::new(qe.i, qe.j, qe.k) * 2.0;
         let k_att = (0.25 * (0.1 / self.cfg.eva_noise_rad).powi(2)).clamp(0.01, 1.0);
-        st.q = st.q * UnitQuaternion::from_scaled_axis(e * k_att);
+        st.q *= UnitQuaternion::from_scaled_axis(e * k_att);
         // Bias integrator: a persistent attitude error means the gyro drifts.
         st.gyro_bias = (st.gyro_bias - e * 0.02).map(|b| b.clamp(-0.2, 0.2));
         self.last_fusion_us = Some(self.delayed_time_us);
@@ -377,7 +377,7 @@ mod tests {
         let mut worst: f64 = 0.0;
         for k in 1..=2000u64 {
             let t = k * dt_us;
-            if t % 20_000 == 0 {
+            if t.is_multiple_of(20_000) {
                 let stamp = (t as i64 + stamp_error_ms * 1000).max(0) as u64;
                 let s = VisionSample {
                     sample_time_us: stamp,

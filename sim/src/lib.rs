@@ -4,14 +4,19 @@
 //! that runs the simulated vehicle over MAVLink. The daemon talks to it only over protocols.
 //!
 //! Map: [`dynamics`] (physics), [`wind`], [`fixtures`] (reference airframes), [`params`] (the PX4
-//! parameter store), [`control`] (the cascade), [`estimator`] (the EKF2 stand-in), [`math`].
+//! parameter store), [`control`] (the cascade), [`estimator`] (the EKF2 stand-in), [`vehicle`] (the flight
+//! controller: commander, navigator, cascade), [`lockstep`] (the in-process simulator), [`math`].
 
 pub mod control;
 pub mod dynamics;
 pub mod estimator;
 pub mod fixtures;
+pub mod lockstep;
 pub mod math;
 pub mod params;
+pub mod vehicle;
 pub mod wind;
 
 pub use dynamics::{Airframe, AirframeError, BodyState, Environment, Physics, RigAxis};
+pub use lockstep::{MocapConfig, Sim, SimConfig, SimError, Stamping, Truth};
+pub use vehicle::{FlightMode, OffboardSetpoint, Vehicle};

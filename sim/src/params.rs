@@ -138,6 +138,7 @@ fn definitions() -> Vec<Def> {
         f("MPC_LAND_SPEED", 0.7, 0.6, 1e6, "m/s"),
         f("MPC_VELD_LP", 5.0, 0.0, 10.0, "Hz"),
         f("MIS_TAKEOFF_ALT", 2.5, 0.0, 1e6, "m"),
+        f("MPC_XY_CRUISE", 5.0, 3.0, 20.0, "m/s"),
         // Sensors: the gyro and its derivative are low-passed before the rate controller.
         f("IMU_GYRO_CUTOFF", 40.0, 0.0, 1000.0, "Hz"),
         f("IMU_DGYRO_CUTOFF", 30.0, 0.0, 1000.0, "Hz"),
@@ -148,6 +149,8 @@ fn definitions() -> Vec<Def> {
         f("LNDMC_XY_VEL_MAX", 1.5, 0.0, 1e6, "m/s"),
         f("LNDMC_TRIG_TIME", 1.0, 0.1, 10.0, "s"),
         f("COM_DISARM_LAND", 2.0, -1.0, 20.0, "s"),
+        f("COM_DISARM_PRFLT", 10.0, -1.0, 20.0, "s"),
+        f("LNDMC_LOW_T_THR", 0.3, 0.0, 1.0, "norm"),
         // Offboard loss.
         f("COM_OF_LOSS_T", 1.0, 0.0, 60.0, "s"),
         i("COM_OBL_RC_ACT", 0, 0.0, 7.0),

@@ -109,9 +109,7 @@ fn constrain_xy(v0: Vector2<f64>, v1: Vector2<f64>, max: f64) -> Vector2<f64> {
     let sum = v0 + v1;
     if sum.norm() <= max {
         sum
-    } else if v0.norm() >= max {
-        v0.normalize() * max
-    } else if (v1 - v0).norm() < 0.001 {
+    } else if v0.norm() >= max || (v1 - v0).norm() < 0.001 {
         v0.normalize() * max
     } else if v0.norm() < 0.001 {
         v1.normalize() * max
