@@ -303,20 +303,25 @@ fn section(
 }
 
 fn read_rigid_bodies(r: &mut Reader<'_>, n: usize) -> Result<Vec<RigidBody>, NatNetError> {
-    let mut out = Vec::with_capacity(n);
-    for _ in 0..n {
-        // One bounds check for the whole record; the fields are then cut from a fixed array.
-        let b: [u8; RIGID_BODY_LEN] = r.array("rigid body")?;
-        let f = |at: usize| f32::from_le_bytes([b[at], b[at + 1], b[at + 2], b[at + 3]]);
-        out.push(RigidBody {
-            id: i32::from_le_bytes([b[0], b[1], b[2], b[3]]),
-            position: [f(4), f(8), f(12)],
-            orientation: [f(16), f(20), f(24), f(28)],
-            mean_error: f(32),
-            params: u16::from_le_bytes([b[36], b[37]]),
-        });
+    // One bounds check for all records; each is then cut from a fixed-size array, so the field
+    // offsets below are checked by the compiler, not at run time.
+    let bytes = r.take(n.saturating_mul(RIGID_BODY_LEN), "rigid bodies")?;
+    Ok(bytes
+        .chunks_exact(RIGID_BODY_LEN)
+        .filter_map(|chunk| <&[u8; RIGID_BODY_LEN]>::try_from(chunk).ok())
+        .map(rigid_body_from)
+        .collect())
+}
+
+fn rigid_body_from(b: &[u8; RIGID_BODY_LEN]) -> RigidBody {
+    let f = |at: usize| f32::from_le_bytes([b[at], b[at + 1], b[at + 2], b[at + 3]]);
+    RigidBody {
+        id: i32::from_le_bytes([b[0], b[1], b[2], b[3]]),
+        position: [f(4), f(8), f(12)],
+        orientation: [f(16), f(20), f(24), f(28)],
+        mean_error: f(32),
+        params: u16::from_le_bytes([b[36], b[37]]),
     }
-    Ok(out)
 }
 
 fn asset(r: &mut Reader<'_>) -> Result<Asset, NatNetError> {

@@ -39,8 +39,8 @@ mod modeldef;
 mod reader;
 
 pub use control::{
-    CONNECT_PAYLOAD_LEN, ConnectOptions, ConnectRequest, ConnectionInfo, Response, SENDER_LEN, SERVER_INFO_LEN,
-    ServerInfo,
+    CONNECT_PAYLOAD_LEN, ConnectOptions, ConnectRequest, ConnectionInfo, Response, SENDER_LEN,
+    SERVER_INFO_LEN, ServerInfo,
 };
 pub use encode::{
     EncodeError, encode_connect, encode_frame, encode_keep_alive, encode_message_string,
@@ -198,12 +198,12 @@ impl Header {
             payload_len,
         };
         let available = r.remaining();
-        let payload = r
-            .take(usize::from(payload_len), "payload")
-            .map_err(|_| NatNetError::PayloadTruncated {
+        let payload = r.take(usize::from(payload_len), "payload").map_err(|_| {
+            NatNetError::PayloadTruncated {
                 declared: usize::from(payload_len),
                 available,
-            })?;
+            }
+        })?;
         Ok((header, payload))
     }
 
@@ -280,8 +280,12 @@ pub enum NatNetError {
     UnknownMessage { id: u16 },
     #[error("natnet {major}.{minor} is not supported (3.0 and later are)")]
     UnsupportedVersion { major: u8, minor: u8 },
-    #[error("data description of unknown type {kind} at payload offset {offset} cannot be skipped before natnet 4.1")]
+    #[error(
+        "data description of unknown type {kind} at payload offset {offset} cannot be skipped before natnet 4.1"
+    )]
     UnknownDescription { kind: i32, offset: usize },
-    #[error("data description of type {kind} at payload offset {offset} declares a negative size ({size})")]
+    #[error(
+        "data description of type {kind} at payload offset {offset} declares a negative size ({size})"
+    )]
     NegativeDescriptionSize { kind: i32, offset: usize, size: i32 },
 }

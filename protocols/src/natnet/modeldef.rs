@@ -91,11 +91,13 @@ impl ModelDef {
             let kind = r.i32("data description type")?;
             let declared = if version.has_sizes() {
                 let size = r.i32("data description size")?;
-                Some(usize::try_from(size).map_err(|_| NatNetError::NegativeDescriptionSize {
-                    kind,
-                    offset: kind_at,
-                    size,
-                })?)
+                Some(
+                    usize::try_from(size).map_err(|_| NatNetError::NegativeDescriptionSize {
+                        kind,
+                        offset: kind_at,
+                        size,
+                    })?,
+                )
             } else {
                 None
             };

@@ -53,7 +53,10 @@ impl<'a> Reader<'a> {
         self.take(n, what).map(|_| ())
     }
 
-    pub(crate) fn array<const N: usize>(&mut self, what: &'static str) -> Result<[u8; N], NatNetError> {
+    pub(crate) fn array<const N: usize>(
+        &mut self,
+        what: &'static str,
+    ) -> Result<[u8; N], NatNetError> {
         let bytes = self.take(N, what)?;
         // `take` returned exactly N bytes, so the conversion cannot fail; map it anyway rather
         // than unwrap, to keep this path free of panics by construction.
@@ -122,7 +125,11 @@ impl<'a> Reader<'a> {
     /// An `int32` element count. Negative counts are errors, and so is a count whose elements
     /// (each at least `min_size` bytes) cannot fit in what is left, so a hostile count can never
     /// make us allocate more than the datagram could describe.
-    pub(crate) fn count(&mut self, what: &'static str, min_size: usize) -> Result<usize, NatNetError> {
+    pub(crate) fn count(
+        &mut self,
+        what: &'static str,
+        min_size: usize,
+    ) -> Result<usize, NatNetError> {
         let at = self.pos;
         let raw = self.i32(what)?;
         let count = usize::try_from(raw).map_err(|_| NatNetError::NegativeCount {
