@@ -351,6 +351,65 @@ fn interleaved_transfers_from_many_nodes_reassemble_side_by_side() {
 }
 
 #[test]
+fn transfers_with_different_transfer_ids_from_one_node_do_not_mix() {
+    let a = battery_frames(5, 1, 10);
+    let b = battery_frames(5, 2, 20);
+    let mut interleaved = Vec::new();
+    for (x, y) in a.iter().zip(&b) {
+        interleaved.push(*x);
+        interleaved.push(*y);
+    }
+    let mut r = reassembler();
+    let socs: Vec<u8> = reassemble(&mut r, &interleaved)
+        .iter()
+        .map(|t| match Message::decode(t).unwrap() {
+            Some(Message::BatteryInfo(b)) => b.state_of_charge_pct,
+            other => panic!("battery info expected, got {other:?}"),
+        })
+        .collect();
+    assert_eq!(socs, vec![10, 20]);
+}
+
+#[test]
+fn service_requests_and_responses_reassemble_as_separate_sessions() {
+    // GetNodeInfo (service 1) between nodes 42 and 10, with a made-up signature the lookup knows.
+    fn lookup(kind: DataTypeKind, id: u16) -> Option<u64> {
+        (kind == DataTypeKind::Service && id == 1).then_some(0xEE46_8A81_2167_C2E6)
+    }
+    let request = DroneCanId {
+        priority: 30,
+        source_node_id: 42,
+        kind: TransferKind::Service {
+            data_type_id: 1,
+            request: true,
+            destination: 10,
+        },
+    };
+    let response = DroneCanId {
+        kind: TransferKind::Service {
+            data_type_id: 1,
+            request: false,
+            destination: 10,
+        },
+        ..request
+    };
+    let sig = 0xEE46_8A81_2167_C2E6;
+    let req = encode_transfer(&request, 3, sig, &[7; 12]).unwrap();
+    let resp = encode_transfer(&response, 3, sig, &[8; 12]).unwrap();
+    let mut r = Reassembler::new(ReassemblerConfig::default(), lookup);
+    let frames = [req[0], resp[0], req[1], resp[1]];
+    let done = reassemble(&mut r, &frames);
+    assert_eq!(done.len(), 2);
+    assert_eq!((done[0].id, &done[0].payload), (request, &vec![7; 12]));
+    assert_eq!((done[1].id, &done[1].payload), (response, &vec![8; 12]));
+    assert_eq!(
+        Message::decode(&done[0]),
+        Ok(None),
+        "services are not messages we decode"
+    );
+}
+
+#[test]
 fn a_corrupted_byte_fails_the_crc_and_is_counted() {
     let mut frames = battery_frames(9, 1, 50);
     let mut data = frames[2].data().to_vec();
