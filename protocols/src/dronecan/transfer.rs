@@ -288,8 +288,8 @@ impl Default for ReassemblerConfig {
     }
 }
 
-/// What identifies one transfer in flight.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+/// What identifies one transfer in flight. Ordered so that eviction is deterministic.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord)]
 struct SessionKey {
     source: u8,
     /// 0 message, 1 request, 2 response.
@@ -417,7 +417,7 @@ impl Reassembler {
 
         if tail.start_of_transfer {
             if tail.toggle {
-                self.sessions.remove(&key);
+                // A corrupt start frame; a session in progress under the same key is left alone.
                 return Err(TransferError::StartToggle { transfer_id });
             }
             if self.sessions.remove(&key).is_some() {
@@ -522,7 +522,7 @@ impl Reassembler {
             let Some(stalest) = self
                 .sessions
                 .iter()
-                .min_by_key(|(_, s)| s.last)
+                .min_by_key(|(k, s)| (s.last, **k))
                 .map(|(k, _)| *k)
             else {
                 break;
