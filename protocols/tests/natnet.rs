@@ -506,6 +506,104 @@ fn frame_4_1_golden_bytes_round_trip() {
     assert!(frame.rigid_bodies[0].tracking_valid());
 }
 
+fn asset_frame_4_1() -> FrameOfData {
+    FrameOfData {
+        frame_number: 43,
+        assets: vec![Asset {
+            id: 9,
+            rigid_bodies: vec![AssetRigidBody {
+                id: 11,
+                position: [1.0, 2.0, -1.0],
+                orientation: [0.0, 0.0, 0.0, 1.0],
+                mean_error: 0.25,
+                params: 1,
+            }],
+            markers: vec![AssetMarker {
+                id: 12,
+                position: [0.5, 0.5, 0.5],
+                size: 0.25,
+                params: 2,
+                residual: 0.5,
+            }],
+        }],
+        labeled_markers: vec![LabeledMarker {
+            id: 0x0001_0003,
+            position: [1.0, 1.0, 1.0],
+            size: 0.25,
+            params: 0x0014,
+            residual: 0.5,
+        }],
+        timestamp_s: 1.5,
+        camera_mid_exposure_ticks: 1000,
+        camera_data_received_ticks: 1100,
+        transmit_ticks: 1200,
+        precision_timestamp: Some(PrecisionTimestamp::default()),
+        params: FrameParams(0x0002),
+        ..Default::default()
+    }
+}
+
+// Golden bytes keep one commented field per row.
+#[rustfmt::skip]
+fn asset_frame_4_1_golden() -> Vec<u8> {
+    cat(&[
+        &[0x07, 0x00],             // NAT_FRAMEOFDATA
+        &[0xe0, 0x00],             // size 224
+        &[43, 0, 0, 0],            // frame number 43
+        &[0, 0, 0, 0], &[0, 0, 0, 0], // 0 marker sets, size 0
+        &[0, 0, 0, 0], &[0, 0, 0, 0], // 0 legacy markers, size 0
+        &[0, 0, 0, 0], &[0, 0, 0, 0], // 0 rigid bodies, size 0
+        &[0, 0, 0, 0], &[0, 0, 0, 0], // 0 skeletons, size 0
+        &[1, 0, 0, 0],             // 1 asset: after skeletons, before labeled markers (4.1+)
+        &[76, 0, 0, 0],            // section size 76
+        &[9, 0, 0, 0],             //   asset id 9
+        &[1, 0, 0, 0],             //   1 rigid body
+        &[11, 0, 0, 0],            //     id 11
+        &F_1, &F_2, &F_M1,         //     position
+        &F_0, &F_0, &F_0, &F_1,    //     orientation
+        &F_QUARTER,                //     mean error 0.25
+        &[0x01, 0x00],             //     params
+        &[1, 0, 0, 0],             //   1 marker
+        &[12, 0, 0, 0],            //     id 12
+        &F_HALF, &F_HALF, &F_HALF, //     position
+        &F_QUARTER,                //     size 0.25
+        &[0x02, 0x00],             //     params
+        &F_HALF,                   //     residual 0.5
+        &[1, 0, 0, 0],             // 1 labeled marker
+        &[26, 0, 0, 0],            // section size 26
+        &[0x03, 0x00, 0x01, 0x00], //   id: model 1, marker 3
+        &F_1, &F_1, &F_1,          //   position
+        &F_QUARTER,                //   size 0.25
+        &[0x14, 0x00],             //   params: model solved, unlabeled
+        &F_HALF,                   //   residual 0.5
+        &[0, 0, 0, 0], &[0, 0, 0, 0], // 0 force plates, size 0
+        &[0, 0, 0, 0], &[0, 0, 0, 0], // 0 devices, size 0
+        &[0, 0, 0, 0],             // timecode
+        &[0, 0, 0, 0],             // timecode subframe
+        &D_1_5,                    // timestamp 1.5 s
+        &[0xe8, 0x03, 0, 0, 0, 0, 0, 0], // camera mid-exposure 1000
+        &[0x4c, 0x04, 0, 0, 0, 0, 0, 0], // camera data received 1100
+        &[0xb0, 0x04, 0, 0, 0, 0, 0, 0], // transmit 1200
+        &[0, 0, 0, 0], &[0, 0, 0, 0], // precision timestamp 0 s, 0 fraction: no PTP source
+        &[0x02, 0x00],             // frame params: tracked models changed
+        &[0, 0, 0, 0],             // end-of-data tag
+    ])
+}
+
+#[test]
+fn frame_4_1_golden_bytes_put_assets_between_skeletons_and_labeled_markers() {
+    let golden = asset_frame_4_1_golden();
+    assert_eq!(golden.len(), 4 + 224);
+    assert_eq!(
+        encode_with(|o| natnet::encode_frame(&asset_frame_4_1(), Version::V4_1, o)),
+        golden
+    );
+    assert_eq!(
+        natnet::decode(&golden, Version::V4_1),
+        Ok(Message::FrameOfData(asset_frame_4_1()))
+    );
+}
+
 fn full_frame_3_1() -> FrameOfData {
     FrameOfData {
         frame_number: 7,
@@ -655,8 +753,9 @@ fn frame_sections_read_per_version_differ_where_optitrack_says_they_do() {
 
 #[test]
 fn every_truncation_of_every_golden_packet_is_an_error_not_a_panic() {
-    let goldens: [(Vec<u8>, Version); 5] = [
+    let goldens: [(Vec<u8>, Version); 6] = [
         (one_body_frame_4_1_golden(), Version::V4_1),
+        (asset_frame_4_1_golden(), Version::V4_1),
         (full_frame_3_1_golden(), Version::V3_1),
         (model_def_4_1_golden(), Version::V4_1),
         (server_info_golden(), Version::V4_1),
