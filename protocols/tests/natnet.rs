@@ -107,6 +107,73 @@ fn keep_alive_and_requests_are_what_natnetclient_py_sends() {
 }
 
 #[test]
+fn unrecognized_request_disconnect_and_message_string_golden_bytes() {
+    let unrecognized = [
+        0x64, 0x00, // NAT_UNRECOGNIZED_REQUEST = 100
+        0x00, 0x00, // size 0
+    ];
+    assert_eq!(
+        encode_with(natnet::encode_unrecognized_request),
+        unrecognized
+    );
+    assert_eq!(
+        natnet::decode(&unrecognized, Version::V4_1),
+        Ok(Message::UnrecognizedRequest)
+    );
+    let disconnect = [0x09, 0x00, 0x00, 0x00]; // NAT_DISCONNECT = 9, size 0
+    assert_eq!(
+        natnet::decode(&disconnect, Version::V4_1),
+        Ok(Message::Disconnect)
+    );
+    let text = cat(&[
+        &[0x08, 0x00], // NAT_MESSAGESTRING = 8
+        &[0x06, 0x00], // size 6
+        b"hello",      // text
+        &[0x00],       // NUL
+    ]);
+    assert_eq!(
+        encode_with(|o| natnet::encode_message_string("hello", o)),
+        text
+    );
+    assert_eq!(
+        natnet::decode(&text, Version::V4_1),
+        Ok(Message::MessageString("hello".into()))
+    );
+}
+
+#[test]
+fn latencies_come_from_the_tick_stamps_and_the_server_clock() {
+    let frame = FrameOfData {
+        camera_mid_exposure_ticks: 10_000_000,
+        camera_data_received_ticks: 10_050_000,
+        transmit_ticks: 10_060_000,
+        ..Default::default()
+    };
+    // At 10 MHz: 60 000 ticks from exposure to transmit are 6 ms, 10 000 from receipt 1 ms.
+    assert_eq!(frame.exposure_to_transmit_s(10_000_000), Some(0.006));
+    assert_eq!(frame.received_to_transmit_s(10_000_000), Some(0.001));
+    assert_eq!(
+        frame.exposure_to_transmit_s(0),
+        None,
+        "no clock, no latency"
+    );
+    let unstamped = FrameOfData {
+        camera_mid_exposure_ticks: 0,
+        ..frame.clone()
+    };
+    assert_eq!(
+        unstamped.exposure_to_transmit_s(10_000_000),
+        None,
+        "playback has no stamp"
+    );
+    let backwards = FrameOfData {
+        transmit_ticks: 1,
+        ..frame
+    };
+    assert_eq!(backwards.exposure_to_transmit_s(10_000_000), None);
+}
+
+#[test]
 fn responses_are_a_code_when_four_bytes_long_and_a_text_otherwise() {
     let code = [
         0x03, 0x00, // NAT_RESPONSE = 3

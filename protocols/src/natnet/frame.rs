@@ -273,6 +273,37 @@ impl FrameOfData {
     }
 }
 
+impl FrameOfData {
+    /// Seconds from the cameras' mid-exposure to Motive's transmit ("system latency" in the
+    /// NatNet SDK samples), given SERVERINFO's clock frequency. `None` when Motive did not
+    /// stamp the exposure (0, e.g. in playback), the stamps run backwards, or the frequency is 0.
+    pub fn exposure_to_transmit_s(&self, clock_frequency_hz: u64) -> Option<f64> {
+        ticks_to_s(
+            self.camera_mid_exposure_ticks,
+            self.transmit_ticks,
+            clock_frequency_hz,
+        )
+    }
+
+    /// Seconds from the camera data reaching Motive to its transmit ("software latency" in the
+    /// NatNet SDK samples); `None` under the same conditions as [`Self::exposure_to_transmit_s`].
+    pub fn received_to_transmit_s(&self, clock_frequency_hz: u64) -> Option<f64> {
+        ticks_to_s(
+            self.camera_data_received_ticks,
+            self.transmit_ticks,
+            clock_frequency_hz,
+        )
+    }
+}
+
+fn ticks_to_s(from: u64, to: u64, clock_frequency_hz: u64) -> Option<f64> {
+    if from == 0 || clock_frequency_hz == 0 {
+        return None;
+    }
+    let ticks = to.checked_sub(from)?;
+    Some(ticks as f64 / clock_frequency_hz as f64)
+}
+
 /// A section's element count, and from 4.1 its byte count, which is read and not trusted.
 fn section(
     r: &mut Reader<'_>,
