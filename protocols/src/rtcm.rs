@@ -241,10 +241,19 @@ pub struct Framer {
     buf: Vec<u8>,
     /// First byte of `buf` not yet consumed.
     start: usize,
-    /// `buf.len()` when a look-ahead over an incomplete candidate last found nothing; the
-    /// look-ahead is repeated only once more bytes have arrived.
-    lookahead_done_at: Option<usize>,
+    /// What the last look-ahead past an incomplete candidate found nothing in.
+    lookahead: Option<Lookahead>,
     stats: FramerStats,
+}
+
+/// A look-ahead past the incomplete candidate at `head` searched `buf[..scanned_to]` and found
+/// no valid frame. Candidates that were complete within it failed their CRC and never need a
+/// second check, so each candidate's CRC is computed at most once per head: the look-ahead costs
+/// O(1029) CRC bytes per candidate however the bytes are split into pushes.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+struct Lookahead {
+    head: usize,
+    scanned_to: usize,
 }
 
 impl Framer {
@@ -259,9 +268,13 @@ impl Framer {
         if self.start > 0 {
             // Keep only the unconsumed tail: at most one incomplete frame when the caller drains.
             self.buf.drain(..self.start);
-            self.lookahead_done_at = self
-                .lookahead_done_at
-                .map(|at| at.saturating_sub(self.start));
+            let shift = self.start;
+            self.lookahead = self.lookahead.and_then(|l| {
+                Some(Lookahead {
+                    head: l.head.checked_sub(shift)?,
+                    scanned_to: l.scanned_to.checked_sub(shift)?,
+                })
+            });
             self.start = 0;
         }
         self.buf.extend_from_slice(bytes);
@@ -284,7 +297,7 @@ impl Framer {
         self.stats.discarded_bytes += self.buffered() as u64;
         self.buf.clear();
         self.start = 0;
-        self.lookahead_done_at = None;
+        self.lookahead = None;
     }
 
     /// The next complete frame with a good CRC, or `None` until more bytes arrive.
@@ -302,10 +315,17 @@ impl Framer {
             };
             let total = announced_len(*b1, *b2) + MIN_FRAME_LEN;
             if avail.len() < total {
-                if self.lookahead_done_at == Some(self.buf.len()) {
+                // Bytes after the candidate's preamble that an earlier look-ahead searched.
+                let searched = self
+                    .lookahead
+                    .filter(|l| l.head == self.start)
+                    .map_or(0, |l| l.scanned_to.saturating_sub(self.start + 1));
+                if self.lookahead.is_some_and(|l| l.head == self.start)
+                    && searched + 1 == avail.len()
+                {
                     return None;
                 }
-                match find_complete_frame(avail.get(1..).unwrap_or_default()) {
+                match find_complete_frame(avail.get(1..).unwrap_or_default(), searched) {
                     Some(offset) => {
                         // A later frame is complete and valid while this candidate is not: the
                         // candidate was a false preamble.
@@ -313,7 +333,10 @@ impl Framer {
                         continue;
                     }
                     None => {
-                        self.lookahead_done_at = Some(self.buf.len());
+                        self.lookahead = Some(Lookahead {
+                            head: self.start,
+                            scanned_to: self.buf.len(),
+                        });
                         return None;
                     }
                 }
@@ -326,7 +349,7 @@ impl Framer {
             }
             let begin = self.start;
             self.start += total;
-            self.lookahead_done_at = None;
+            self.lookahead = None;
             self.stats.frames += 1;
             self.stats.frame_bytes += total as u64;
             return self
@@ -342,15 +365,17 @@ impl Framer {
     }
 }
 
-/// The offset in `bytes` of the first complete frame with a good CRC, if any.
-fn find_complete_frame(bytes: &[u8]) -> Option<usize> {
+/// The offset in `bytes` of the first complete frame with a good CRC, if any. Candidates that
+/// end within the first `searched` bytes were checked by an earlier call and failed.
+fn find_complete_frame(bytes: &[u8], searched: usize) -> Option<usize> {
     let mut from = 0;
     while let Some(rel) = bytes.get(from..)?.iter().position(|&b| b == PREAMBLE) {
         let at = from + rel;
         let rest = bytes.get(at..)?;
         if let [_, b1, b2, ..] = rest {
             let total = announced_len(*b1, *b2) + MIN_FRAME_LEN;
-            if let Some(candidate) = rest.get(..total)
+            if at + total > searched
+                && let Some(candidate) = rest.get(..total)
                 && Frame::parse(candidate).is_ok()
             {
                 return Some(at);
@@ -528,6 +553,29 @@ mod tests {
         assert_eq!(
             MessageType::from_number(1127).to_string(),
             "1127 BeiDou MSM7"
+        );
+    }
+
+    #[test]
+    fn a_frame_behind_a_false_preamble_comes_out_with_its_last_byte() {
+        // 0xD3 0x03 0xFF claims 1023 payload bytes that never come.
+        let frame = encode_frame(&[0x3E, 0xD0, 9, 8, 7, 6]).unwrap();
+        let mut framer = Framer::new();
+        framer.push(&[0xD3, 0x03, 0xFF, 0x00]);
+        for (i, b) in frame.iter().enumerate() {
+            framer.push(&[*b]);
+            let got = framer.next_frame().map(|f| f.as_bytes().to_vec());
+            if i + 1 < frame.len() {
+                assert_eq!(got, None, "byte {i}: the frame is not complete yet");
+            } else {
+                assert_eq!(got.as_deref(), Some(&frame[..]));
+            }
+        }
+        assert_eq!(framer.stats().discarded_bytes, 4);
+        assert_eq!(
+            framer.stats().crc_failures,
+            0,
+            "an incomplete false start is no crc failure"
         );
     }
 
