@@ -16,19 +16,21 @@
 //! - 4.1 and later: every frame section count is followed by its size in bytes, a frame carries
 //!   an asset section between skeletons and labeled markers, every data description is
 //!   preceded by its size in bytes, and the frame suffix carries the precision (PTP) timestamp.
-//!   `natnetsdk` 4.1.1 reads the precision timestamp for every 4.x stream; the C++ client and
-//!   the `NatNetTypes.h` of SDK 4.1 only from 4.1, which is what this module does (a 4.0
-//!   stream without it would make the Python client read past its end).
+//!   OptiTrack's own clients disagree on the precision timestamp: the C++ PacketClient reads
+//!   it from 4.1 on, which is what this module does; `natnetsdk` 4.1.1 reads it for every 4.x
+//!   stream (so it would misread a 4.0 frame laid out as the C++ client reads it); the SDK
+//!   4.2+ NatNetClient.py never reads it (its 4.1 branch is unreachable), nor does the PyPI
+//!   `natnet` 0.3.0, which therefore takes a 4.1 frame's params from the precision seconds.
 //! - 4.2 and later: a rigid body description carries an orientation after its offset.
 //! - 4.0 and later: rigid body descriptions carry marker names.
 //! - 3.0 and later: rigid bodies in frames no longer carry their markers, labeled markers carry
 //!   a residual, the suffix carries the three high-resolution timestamps.
 //!
 //! Known limits: NatNet 2.x and older are refused with [`NatNetError::UnsupportedVersion`]
-//! (Motive has streamed 3.0 since Motive 2.0, 2017). Element counts are checked against the
+//! (Motive streams NatNet 3.0 and later since Motive 2.0). Element counts are checked against the
 //! bytes left, and strings must be NUL-terminated inside the payload, which is stricter than
 //! OptiTrack's client, which reads whatever is there. The per-section byte counts of 4.1 are
-//! read and returned but not trusted for skipping: sections are walked field by field as
+//! read but neither kept nor trusted for skipping: sections are walked field by field as
 //! OptiTrack's clients do, except data descriptions of a kind this module does not know, which
 //! 4.1 and later can skip by their size.
 
