@@ -3,7 +3,7 @@
 //! `cargo bench -p parcelgcs-airframe --bench plan`.
 
 use criterion::{Criterion, criterion_group, criterion_main};
-use parcelgcs_airframe::{Catalog, Parcel, Platform, PlanSettings, RatioMode, plan};
+use parcelgcs_airframe::{Catalog, Parcel, PlanSettings, Platform, RatioMode, plan};
 
 fn bench_plan(c: &mut Criterion) {
     let Ok(catalog) = Catalog::default_catalog() else {

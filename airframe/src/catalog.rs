@@ -27,9 +27,13 @@ pub enum CatalogError {
     },
     #[error("catalog material `{name}` has density {value} kg/m^3, expected a finite value > 0")]
     BadMaterial { name: String, value: f64 },
-    #[error("catalog field `propulsion.hub_offset_m` is {hub_offset_m} m, less than the propeller radius {radius_m} m: the disc would overhang the parcel")]
+    #[error(
+        "catalog field `propulsion.hub_offset_m` is {hub_offset_m} m, less than the propeller radius {radius_m} m: the disc would overhang the parcel"
+    )]
     PropOverhangs { hub_offset_m: f64, radius_m: f64 },
-    #[error("catalog field `propulsion.edge_length_m` is {edge_length_m} m, less than the propeller diameter {diameter_m} m: neighbouring discs would overlap")]
+    #[error(
+        "catalog field `propulsion.edge_length_m` is {edge_length_m} m, less than the propeller diameter {diameter_m} m: neighbouring discs would overlap"
+    )]
     EdgeShorterThanProp { edge_length_m: f64, diameter_m: f64 },
 }
 

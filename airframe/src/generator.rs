@@ -94,26 +94,34 @@ pub enum PlanError {
         value: f64,
         expected: &'static str,
     },
-    #[error("no layout: 4 modules do not fit on a {length_m:.2} x {width_m:.2} m parcel (each takes {edge_length_m:.3} m of edge); use a bigger parcel or smaller modules")]
+    #[error(
+        "no layout: 4 modules do not fit on a {length_m:.2} x {width_m:.2} m parcel (each takes {edge_length_m:.3} m of edge); use a bigger parcel or smaller modules"
+    )]
     NothingFits {
         length_m: f64,
         width_m: f64,
         edge_length_m: f64,
     },
-    #[error("no layout: lightest viable needs e_H {effort_pct:.0} % > {threshold_pct:.0} % with {modules} modules; use stronger modules or a lighter parcel")]
+    #[error(
+        "no layout: lightest viable needs e_H {effort_pct:.0} % > {threshold_pct:.0} % with {modules} modules; use stronger modules or a lighter parcel"
+    )]
     TooHeavy {
         effort_pct: f64,
         threshold_pct: f64,
         modules: usize,
     },
-    #[error("no layout: with the centre of gravity {offset_m:?} m off centre the best hover allocation loads a motor to {effort_pct:.0} % > {threshold_pct:.0} % with {modules} modules; move the load towards the centre or use stronger modules")]
+    #[error(
+        "no layout: with the centre of gravity {offset_m:?} m off centre the best hover allocation loads a motor to {effort_pct:.0} % > {threshold_pct:.0} % with {modules} modules; move the load towards the centre or use stronger modules"
+    )]
     OffCentre {
         offset_m: [f64; 3],
         effort_pct: f64,
         threshold_pct: f64,
         modules: usize,
     },
-    #[error("no layout: the fewest viable modules are {modules} > the autopilot's rotor limit {limit} (PX4 control allocation); raise the limit if your PX4 build takes more rotors")]
+    #[error(
+        "no layout: the fewest viable modules are {modules} > the autopilot's rotor limit {limit} (PX4 control allocation); raise the limit if your PX4 build takes more rotors"
+    )]
     AboveRotorLimit { modules: usize, limit: usize },
 }
 
@@ -214,9 +222,7 @@ impl Plan {
 
     /// The most loaded motor's hover effort, a fraction.
     pub fn peak_effort(&self) -> f64 {
-        self.hover_thrust_n
-            .iter()
-            .fold(0.0, |a: f64, t| a.max(*t))
+        self.hover_thrust_n.iter().fold(0.0, |a: f64, t| a.max(*t))
             / self.catalog.propulsion.max_thrust_n
     }
 }
@@ -224,7 +230,10 @@ impl Plan {
 /// r = Σ|y_i| / (Σ|y_i| + Σ|x_i|) about the centre of gravity.
 pub fn moment_ratio(layout: &Layout, cog_m: &Vector3<f64>) -> f64 {
     let (mx, my) = layout.modules.iter().fold((0.0, 0.0), |(mx, my), m| {
-        (mx + (m.hub_m.y - cog_m.y).abs(), my + (m.hub_m.x - cog_m.x).abs())
+        (
+            mx + (m.hub_m.y - cog_m.y).abs(),
+            my + (m.hub_m.x - cog_m.x).abs(),
+        )
     });
     mx / (mx + my)
 }
@@ -269,8 +278,7 @@ fn check_settings(s: &PlanSettings) -> Result<(), PlanError> {
         value,
         expected,
     };
-    if !(s.effort_threshold.is_finite() && s.effort_threshold > 0.0 && s.effort_threshold <= 1.0)
-    {
+    if !(s.effort_threshold.is_finite() && s.effort_threshold > 0.0 && s.effort_threshold <= 1.0) {
         return Err(bad(
             "effort_threshold",
             s.effort_threshold,
@@ -298,7 +306,11 @@ fn check_settings(s: &PlanSettings) -> Result<(), PlanError> {
 }
 
 /// Plans the drone for a parcel: steps 1–4.
-pub fn plan(parcel: &Parcel, catalog: &Catalog, settings: &PlanSettings) -> Result<Plan, PlanError> {
+pub fn plan(
+    parcel: &Parcel,
+    catalog: &Catalog,
+    settings: &PlanSettings,
+) -> Result<Plan, PlanError> {
     catalog
         .validate()
         .map_err(|e| PlanError::Catalog(e.to_string()))?;
@@ -397,7 +409,7 @@ pub fn plan(parcel: &Parcel, catalog: &Catalog, settings: &PlanSettings) -> Resu
         let within_effort = best.is_some();
         let exceeds_rotor_limit = n > settings.rotor_limit;
         let score = within_effort
-            .then(|| settings.weight_effort * e_h + settings.weight_space_per_m * s_l_m);
+            .then_some(settings.weight_effort * e_h + settings.weight_space_per_m * s_l_m);
         candidates.push(Candidate {
             modules: n,
             mass_kg,
@@ -432,7 +444,9 @@ pub fn plan(parcel: &Parcel, catalog: &Catalog, settings: &PlanSettings) -> Resu
         return Err(refusal(&body, catalog, settings, &candidates, centred));
     };
     let Some(Some(eval)) = evals.into_iter().nth(chosen) else {
-        return Err(PlanError::Catalog("internal: chosen candidate lost its layout".into()));
+        return Err(PlanError::Catalog(
+            "internal: chosen candidate lost its layout".into(),
+        ));
     };
     let c = &candidates[chosen];
     let (e_h, s_l_m) = (c.e_h, c.s_l_m);

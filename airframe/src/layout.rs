@@ -183,25 +183,62 @@ pub fn place(
     let (o, co) = (module.hub_offset_m, module.com_offset_m);
     let along = |len: f64, n: usize, k: usize| len * (k as f64 + 0.5) / n as f64;
 
-    // (edge, corner, distance, unit position on the edge line as (x, y), outward normal)
-    let mut slots: Vec<(Edge, Corner, f64, f64, f64, f64, f64, usize)> =
-        Vec::with_capacity(split.modules());
+    // (edge, corner, distance from it, point on the edge line (x, y), outward normal (x, y),
+    // belt), in ring order.
+    type Slot = (Edge, Corner, f64, f64, f64, f64, f64, usize);
+    let mut slots: Vec<Slot> = Vec::with_capacity(split.modules());
     // Belts: long-side pairs first (front to rear), then short-side pairs (left to right).
     for k in 0..ns {
         let d = along(w, ns, k);
-        slots.push((Edge::Front, Corner::FrontLeft, d, l / 2.0, -w / 2.0 + d, 1.0, 0.0, nl + k + 1));
+        slots.push((
+            Edge::Front,
+            Corner::FrontLeft,
+            d,
+            l / 2.0,
+            -w / 2.0 + d,
+            1.0,
+            0.0,
+            nl + k + 1,
+        ));
     }
     for k in 0..nl {
         let d = along(l, nl, k);
-        slots.push((Edge::Right, Corner::FrontRight, d, l / 2.0 - d, w / 2.0, 0.0, 1.0, k + 1));
+        slots.push((
+            Edge::Right,
+            Corner::FrontRight,
+            d,
+            l / 2.0 - d,
+            w / 2.0,
+            0.0,
+            1.0,
+            k + 1,
+        ));
     }
     for k in (0..ns).rev() {
         let d = along(w, ns, k);
-        slots.push((Edge::Rear, Corner::RearLeft, d, -l / 2.0, -w / 2.0 + d, -1.0, 0.0, nl + k + 1));
+        slots.push((
+            Edge::Rear,
+            Corner::RearLeft,
+            d,
+            -l / 2.0,
+            -w / 2.0 + d,
+            -1.0,
+            0.0,
+            nl + k + 1,
+        ));
     }
     for k in (0..nl).rev() {
         let d = along(l, nl, k);
-        slots.push((Edge::Left, Corner::FrontLeft, d, l / 2.0 - d, -w / 2.0, 0.0, -1.0, k + 1));
+        slots.push((
+            Edge::Left,
+            Corner::FrontLeft,
+            d,
+            l / 2.0 - d,
+            -w / 2.0,
+            0.0,
+            -1.0,
+            k + 1,
+        ));
     }
 
     let modules: Vec<MountedModule> = slots
@@ -327,7 +364,14 @@ mod tests {
         let spins: Vec<Spin> = lay.modules.iter().map(|m| m.spin).collect();
         assert_eq!(
             spins,
-            [Spin::Ccw, Spin::Cw, Spin::Ccw, Spin::Cw, Spin::Ccw, Spin::Cw]
+            [
+                Spin::Ccw,
+                Spin::Cw,
+                Spin::Ccw,
+                Spin::Cw,
+                Spin::Ccw,
+                Spin::Cw
+            ]
         );
         // Motor 1 (front right) and motor 6 (front left) share belt 1.
         assert_eq!((lay.modules[0].belt, lay.modules[5].belt), (1, 1));

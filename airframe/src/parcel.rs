@@ -65,9 +65,13 @@ pub enum ParcelError {
     },
     #[error("parcel material `{name}` is not in the catalog's density table (known: {known})")]
     UnknownMaterial { name: String, known: String },
-    #[error("parcel implies a density of {density_kg_m3:.0} kg/m^3, more than any solid ({max:.0})")]
+    #[error(
+        "parcel implies a density of {density_kg_m3:.0} kg/m^3, more than any solid ({max:.0})"
+    )]
     TooDense { density_kg_m3: f64, max: f64 },
-    #[error("parcel centre of gravity offset {offset_m} m along {axis} lies outside the parcel (half side {half_m} m)")]
+    #[error(
+        "parcel centre of gravity offset {offset_m} m along {axis} lies outside the parcel (half side {half_m} m)"
+    )]
     CogOutside {
         axis: &'static str,
         offset_m: f64,
@@ -133,6 +137,13 @@ impl Parcel {
         }
     }
 
+    /// The same parcel with its centre of gravity offset from the geometric centre (entered axes,
+    /// metres).
+    pub fn with_cog_offset_m(mut self, x: f64, y: f64, z: f64) -> Self {
+        self.cog_offset_m = Vector3::new(x, y, z);
+        self
+    }
+
     /// Checks the parcel and puts it in the body frame with its inertia.
     pub fn to_body(&self, catalog: &Catalog) -> Result<BodyParcel, ParcelError> {
         const SIDE: &str = "a side in (0.01, 5] m";
@@ -185,17 +196,18 @@ impl Parcel {
         let (diag, wall_thickness_m) = match &self.density {
             Density::Uniform => (box_inertia_per_density(l, w, h) * density_kg_m3, None),
             Density::Material(name) => {
-                let rho = catalog.density_kg_m3(name).ok_or_else(|| {
-                    ParcelError::UnknownMaterial {
-                        name: name.clone(),
-                        known: catalog
-                            .materials
-                            .keys()
-                            .cloned()
-                            .collect::<Vec<_>>()
-                            .join(", "),
-                    }
-                })?;
+                let rho =
+                    catalog
+                        .density_kg_m3(name)
+                        .ok_or_else(|| ParcelError::UnknownMaterial {
+                            name: name.clone(),
+                            known: catalog
+                                .materials
+                                .keys()
+                                .cloned()
+                                .collect::<Vec<_>>()
+                                .join(", "),
+                        })?;
                 if self.mass_kg >= rho * volume {
                     (box_inertia_per_density(l, w, h) * density_kg_m3, None)
                 } else {

@@ -1,15 +1,23 @@
 //! The files a plan writes: each parsed back by an independent reader (the toml crate, serde_json,
 //! Gazebo's own `ign sdf -k`, Python's XML parser) and checked against the plan's numbers.
 
+// Test helpers outside #[test] functions unwrap too: a failure there is a test failure.
+#![allow(clippy::unwrap_used, clippy::expect_used)]
+
 use std::path::{Path, PathBuf};
 use std::process::Command;
 
 use parcelgcs_airframe::export::{self, gazebo, px4, svg, text};
 use parcelgcs_airframe::generator::Plan;
-use parcelgcs_airframe::{Catalog, Parcel, Platform, PlanSettings, Spin, plan};
+use parcelgcs_airframe::{Catalog, Parcel, PlanSettings, Platform, Spin, plan};
 
 fn plan_for(p: Platform) -> Plan {
-    plan(&p.parcel(), &Catalog::default_catalog().unwrap(), &PlanSettings::default()).unwrap()
+    plan(
+        &p.parcel(),
+        &Catalog::default_catalog().unwrap(),
+        &PlanSettings::default(),
+    )
+    .unwrap()
 }
 
 fn out_dir(name: &str) -> PathBuf {
@@ -39,7 +47,12 @@ fn the_geometry_toml_parses_with_px4_s_fields_and_positions_from_the_cog() {
     let pl = plan_for(Platform::D);
     let doc: toml::Table = toml::from_str(&px4::geometry_toml(&pl)).unwrap();
     assert_eq!(doc["info"]["key"].as_str(), Some("pd6"));
-    assert!(doc["info"]["description"].as_str().unwrap().contains("6 modules"));
+    assert!(
+        doc["info"]["description"]
+            .as_str()
+            .unwrap()
+            .contains("6 modules")
+    );
     assert_eq!(doc["rotor_default"]["Ct"].as_float(), Some(1.0));
     assert_eq!(doc["rotor_default"]["Cm"].as_float(), Some(0.016));
     let rotors = doc["rotors"].as_array().unwrap();
@@ -106,7 +119,10 @@ fn the_params_file_holds_px4_control_allocation_with_km_signed_by_spin() {
         let f: Vec<&str> = line.split('\t').collect();
         assert_eq!(f.len(), 5, "{line}");
         assert_eq!((f[0], f[1]), ("1", "1"));
-        params.insert(f[2].to_string(), (f[3].parse::<f64>().unwrap(), f[4].to_string()));
+        params.insert(
+            f[2].to_string(),
+            (f[3].parse::<f64>().unwrap(), f[4].to_string()),
+        );
     }
     assert_eq!(params["CA_AIRFRAME"], (0.0, "6".into()));
     assert_eq!(params["CA_ROTOR_COUNT"], (6.0, "6".into()));
@@ -157,12 +173,19 @@ fn the_sdf_of_every_platform_passes_ign_sdf_check() {
 #[test]
 fn ign_sdf_check_rejects_a_broken_model_so_the_check_can_fail() {
     let pl = plan_for(Platform::A);
-    let broken = gazebo::sdf(&pl).replace("<parent>base_link</parent>", "<parent>no_such_link</parent>");
+    let broken = gazebo::sdf(&pl).replace(
+        "<parent>base_link</parent>",
+        "<parent>no_such_link</parent>",
+    );
     let dir = out_dir("sdf_broken");
     std::fs::create_dir_all(&dir).unwrap();
     let path = dir.join("model.sdf");
     std::fs::write(&path, broken).unwrap();
-    let out = Command::new("ign").args(["sdf", "-k"]).arg(&path).output().unwrap();
+    let out = Command::new("ign")
+        .args(["sdf", "-k"])
+        .arg(&path)
+        .output()
+        .unwrap();
     assert!(!String::from_utf8_lossy(&out.stdout).contains("Valid."));
 }
 
@@ -175,9 +198,17 @@ fn the_sdf_links_add_up_to_the_planned_mass() {
         .skip(1)
         .map(|s| s.split("</mass>").next().unwrap().parse::<f64>().unwrap())
         .sum();
-    assert!((total - pl.mass.mass_kg).abs() < 1e-5, "{total} vs {}", pl.mass.mass_kg);
+    assert!(
+        (total - pl.mass.mass_kg).abs() < 1e-5,
+        "{total} vs {}",
+        pl.mass.mass_kg
+    );
     assert_eq!(sdf.matches("libgazebo_motor_model.so").count(), 6);
-    assert_eq!(sdf.matches("<turningDirection>ccw</turningDirection>").count(), 3);
+    assert_eq!(
+        sdf.matches("<turningDirection>ccw</turningDirection>")
+            .count(),
+        3
+    );
 }
 
 /// Python's XML parser (the venv's interpreter) as an independent reader of the launch file and
@@ -208,7 +239,11 @@ fn write_all_writes_every_file_and_the_xml_ones_parse() {
     let written = export::write_all(&pl, &dir).unwrap();
     assert_eq!(written.len(), 11);
     for p in &written {
-        assert!(std::fs::metadata(p).unwrap().len() > 0, "{} empty", p.display());
+        assert!(
+            std::fs::metadata(p).unwrap().len() > 0,
+            "{} empty",
+            p.display()
+        );
     }
     let model = dir.join(gazebo::model_name(&pl));
     ign_check(&model.join("model.sdf"));
@@ -223,8 +258,16 @@ fn the_svg_shows_each_disc_coloured_by_spin_and_the_free_spaces() {
     let pl = plan_for(Platform::C);
     let s = svg::top_view(&pl);
     assert_eq!(s.matches("<circle").count(), 6);
-    assert_eq!(s.matches("fill=\"#2ca02c\"").count(), 3, "three green CW discs");
-    assert_eq!(s.matches("fill=\"#17becf\"").count(), 3, "three cyan CCW discs");
+    assert_eq!(
+        s.matches("fill=\"#2ca02c\"").count(),
+        3,
+        "three green CW discs"
+    );
+    assert_eq!(
+        s.matches("fill=\"#17becf\"").count(),
+        3,
+        "three cyan CCW discs"
+    );
     // Two per long side: between and at both ends, 3 spaces per long edge; one per short side:
     // 2 spaces per short edge; total 10 dimensioned spaces.
     assert_eq!(s.matches(" cm</text>").count(), 10);
@@ -237,8 +280,18 @@ fn plan_json_holds_every_number_and_assembly_names_edge_corner_spin_and_belt() {
     assert_eq!(v["modules"], 6);
     assert!((v["e_h"].as_f64().unwrap() - pl.e_h).abs() < 1e-12);
     assert_eq!(v["motors"].as_array().unwrap().len(), 6);
-    assert_eq!(v["candidates"].as_array().unwrap().len(), pl.candidates.len());
-    for key in ["s_l_m", "score", "thrust_margin", "inertia_kg_m2", "cog_from_imu_m", "r_inertia"] {
+    assert_eq!(
+        v["candidates"].as_array().unwrap().len(),
+        pl.candidates.len()
+    );
+    for key in [
+        "s_l_m",
+        "score",
+        "thrust_margin",
+        "inertia_kg_m2",
+        "cog_from_imu_m",
+        "r_inertia",
+    ] {
         assert!(!v[key].is_null(), "plan.json lacks {key}");
     }
     assert!(v["motors"][0]["hover_throttle"].as_f64().unwrap() > 0.5);
@@ -246,20 +299,38 @@ fn plan_json_holds_every_number_and_assembly_names_edge_corner_spin_and_belt() {
     for m in &pl.layout.modules {
         let line = a
             .lines()
-            .find(|l| l.trim_start().starts_with(&format!("motor {:>2}:", m.motor)))
+            .find(|l| {
+                l.trim_start()
+                    .starts_with(&format!("motor {:>2}:", m.motor))
+            })
             .unwrap_or_else(|| panic!("no line for motor {}", m.motor));
-        assert!(line.contains(m.edge.name()) && line.contains(m.corner.name()), "{line}");
+        assert!(
+            line.contains(m.edge.name()) && line.contains(m.corner.name()),
+            "{line}"
+        );
         assert!(line.contains(&format!("belt {}", m.belt)), "{line}");
-        assert!(line.contains(&format!("{:.3} m", m.distance_from_corner_m)), "{line}");
+        assert!(
+            line.contains(&format!("{:.3} m", m.distance_from_corner_m)),
+            "{line}"
+        );
     }
 }
 
 #[test]
 fn a_turned_parcel_s_files_fly_along_its_longer_side() {
     let c = Catalog::default_catalog().unwrap();
-    let pl = plan(&Parcel::uniform(0.25, 1.0, 0.08, 0.42), &c, &PlanSettings::default()).unwrap();
+    let pl = plan(
+        &Parcel::uniform(0.25, 1.0, 0.08, 0.42),
+        &c,
+        &PlanSettings::default(),
+    )
+    .unwrap();
     assert!(pl.parcel.turned);
     assert!(text::assembly(&pl).contains("entered wider than long"));
-    let max_x = pl.layout.modules.iter().fold(0.0f64, |a, m| a.max(m.hub_m.x.abs()));
+    let max_x = pl
+        .layout
+        .modules
+        .iter()
+        .fold(0.0f64, |a, m| a.max(m.hub_m.x.abs()));
     assert!(max_x > 0.5, "x runs along the 1 m side");
 }

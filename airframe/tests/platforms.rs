@@ -1,10 +1,13 @@
 //! Acceptance: the paper's Table 1 platforms plan with the default catalog, and every plan has
 //! the properties the paper asks of it (symmetric, zero net yaw torque, equal hover thrust).
 
+// Test helpers outside #[test] functions unwrap too: a failure there is a test failure.
+#![allow(clippy::unwrap_used, clippy::expect_used)]
+
 mod common;
 
 use parcelgcs_airframe::layout::Split;
-use parcelgcs_airframe::{Catalog, Parcel, Platform, PlanSettings, RatioMode, plan};
+use parcelgcs_airframe::{Catalog, Parcel, PlanSettings, Platform, RatioMode, plan};
 
 fn catalog() -> Catalog {
     Catalog::default_catalog().unwrap()
@@ -51,7 +54,11 @@ fn every_plan_is_symmetric_with_zero_net_yaw_torque_and_equal_hover_thrust() {
             common::assert_plan_invariants(&pl);
             let t0 = pl.hover_thrust_n[0];
             for t in &pl.hover_thrust_n {
-                assert!((t - t0).abs() < 1e-9, "unequal hover thrust {:?}", pl.hover_thrust_n);
+                assert!(
+                    (t - t0).abs() < 1e-9,
+                    "unequal hover thrust {:?}",
+                    pl.hover_thrust_n
+                );
             }
         }
     }
@@ -71,14 +78,24 @@ fn heavier_parcels_never_get_fewer_modules() {
             };
             match plan(&Parcel::uniform(l, w, 0.1, m), &c, &s) {
                 Ok(pl) => {
-                    assert!(!refused, "{l}x{w}: {m} kg planned after a lighter parcel was refused");
-                    assert!(pl.modules() >= last, "{l}x{w}: {m} kg got {} < {last}", pl.modules());
+                    assert!(
+                        !refused,
+                        "{l}x{w}: {m} kg planned after a lighter parcel was refused"
+                    );
+                    assert!(
+                        pl.modules() >= last,
+                        "{l}x{w}: {m} kg got {} < {last}",
+                        pl.modules()
+                    );
                     last = pl.modules();
                 }
                 Err(_) => refused = true,
             }
         }
-        assert!(last >= 6, "{l}x{w}: the sweep should reach six modules or more");
+        assert!(
+            last >= 6,
+            "{l}x{w}: the sweep should reach six modules or more"
+        );
     }
 }
 
@@ -116,8 +133,16 @@ fn r_size_and_r_inertia_give_the_documented_splits() {
             per_short_side: 1
         }
     );
-    assert!((inertia.ratio - 0.402).abs() < 1e-3, "r = {}", inertia.ratio);
-    assert!((inertia.ratio_target - 0.280).abs() < 1e-3, "target = {}", inertia.ratio_target);
+    assert!(
+        (inertia.ratio - 0.402).abs() < 1e-3,
+        "r = {}",
+        inertia.ratio
+    );
+    assert!(
+        (inertia.ratio_target - 0.280).abs() < 1e-3,
+        "target = {}",
+        inertia.ratio_target
+    );
 }
 
 /// On a 1.00 x 0.50 x 0.10 m parcel of 1.5 kg with a 12-rotor autopilot (ten modules), r_size
@@ -134,9 +159,18 @@ fn r_size_and_r_inertia_split_ten_modules_differently() {
     let size = plan(&parcel, &c, &s(RatioMode::Size)).unwrap();
     let inertia = plan(&parcel, &c, &s(RatioMode::Inertia)).unwrap();
     assert_eq!((size.modules(), inertia.modules()), (10, 10));
-    assert_eq!((size.layout.split.per_long_side, size.layout.split.per_short_side), (3, 2));
     assert_eq!(
-        (inertia.layout.split.per_long_side, inertia.layout.split.per_short_side),
+        (
+            size.layout.split.per_long_side,
+            size.layout.split.per_short_side
+        ),
+        (3, 2)
+    );
+    assert_eq!(
+        (
+            inertia.layout.split.per_long_side,
+            inertia.layout.split.per_short_side
+        ),
         (4, 1)
     );
 }
@@ -157,5 +191,8 @@ fn the_assembled_drone_carries_the_plan_s_mass_properties_and_rotors() {
     let i = d.inertia_kg_m2;
     assert!((i - i.transpose()).norm() < 1e-15);
     assert!(i[(0, 1)].abs() < 1e-12 && i[(0, 2)].abs() < 1e-12 && i[(1, 2)].abs() < 1e-12);
-    assert!(i[(1, 1)] > i[(0, 0)], "a long parcel pitches harder than it rolls");
+    assert!(
+        i[(1, 1)] > i[(0, 0)],
+        "a long parcel pitches harder than it rolls"
+    );
 }

@@ -1,6 +1,9 @@
 //! Property tests over random parcels and settings: what the planner returns always meets the
 //! constraints, and nothing viable is missed (an independent brute force over every split).
 
+// Test helpers outside #[test] functions unwrap too: a failure there is a test failure.
+#![allow(clippy::unwrap_used, clippy::expect_used)]
+
 mod common;
 
 use parcelgcs_airframe::generator::{GRAVITY_M_S2, MAX_MODULES};
@@ -18,7 +21,11 @@ fn brute_force(
     c: &Catalog,
     s: &PlanSettings,
 ) -> Option<(usize, f64)> {
-    let (l, w) = if width > length { (width, length) } else { (length, width) };
+    let (l, w) = if width > length {
+        (width, length)
+    } else {
+        (length, width)
+    };
     let p = &c.propulsion;
     let e = p.edge_length_m;
     let o = p.hub_offset_m;
@@ -56,7 +63,8 @@ fn brute_force(
             if e_h > s.effort_threshold {
                 continue;
             }
-            let score = s.weight_effort * e_h + s.weight_space_per_m * (2.0 * (l + w) - n as f64 * e);
+            let score =
+                s.weight_effort * e_h + s.weight_space_per_m * (2.0 * (l + w) - n as f64 * e);
             let better = match best {
                 None => true,
                 Some((bn, bs)) => score > bs + 1e-12 || ((score - bs).abs() <= 1e-12 && n < bn),
@@ -80,7 +88,11 @@ fn settings() -> impl Strategy<Value = PlanSettings> {
         .prop_map(|(we, ws, size, th, limit)| PlanSettings {
             weight_effort: we,
             weight_space_per_m: ws,
-            ratio: if size { RatioMode::Size } else { RatioMode::Inertia },
+            ratio: if size {
+                RatioMode::Size
+            } else {
+                RatioMode::Inertia
+            },
             effort_threshold: th,
             rotor_limit: limit,
         })

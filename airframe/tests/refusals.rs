@@ -1,5 +1,8 @@
 //! Refusals say what stood in the way, with the numbers.
 
+// Test helpers outside #[test] functions unwrap too: a failure there is a test failure.
+#![allow(clippy::unwrap_used, clippy::expect_used)]
+
 use parcelgcs_airframe::generator::GRAVITY_M_S2;
 use parcelgcs_airframe::{Catalog, Parcel, PlanError, PlanSettings, plan};
 
@@ -12,7 +15,12 @@ fn a_parcel_too_heavy_for_any_layout_is_refused_with_the_best_effort_and_count()
     let c = catalog();
     // 0.5 x 0.5 m takes at most 8 modules (two per edge); with 5 kg they hover at
     // (5 + 0.6 + 8 x 0.27) kg x g / (8 x 8.34 N) = 114 %.
-    let err = plan(&Parcel::uniform(0.5, 0.5, 0.1, 5.0), &c, &PlanSettings::default()).unwrap_err();
+    let err = plan(
+        &Parcel::uniform(0.5, 0.5, 0.1, 5.0),
+        &c,
+        &PlanSettings::default(),
+    )
+    .unwrap_err();
     let e_h = (5.0 + 0.6 + 8.0 * 0.27) * GRAVITY_M_S2 / (8.0 * 8.34) * 100.0;
     assert_eq!(
         err.to_string(),
@@ -25,8 +33,12 @@ fn a_parcel_too_heavy_for_any_layout_is_refused_with_the_best_effort_and_count()
 
 #[test]
 fn a_parcel_too_small_for_four_modules_is_refused_naming_the_edge_each_takes() {
-    let err = plan(&Parcel::uniform(0.2, 0.2, 0.1, 0.2), &catalog(), &PlanSettings::default())
-        .unwrap_err();
+    let err = plan(
+        &Parcel::uniform(0.2, 0.2, 0.1, 0.2),
+        &catalog(),
+        &PlanSettings::default(),
+    )
+    .unwrap_err();
     assert_eq!(
         err.to_string(),
         "no layout: 4 modules do not fit on a 0.20 x 0.20 m parcel (each takes 0.239 m of edge); use a bigger parcel or smaller modules"
@@ -39,8 +51,18 @@ fn a_layout_above_the_autopilot_s_rotor_limit_is_flagged_not_produced() {
     // 1.0 x 0.5 m, 1.5 kg: eight modules hover at 62.6 %, ten at 52 %.
     let parcel = Parcel::uniform(1.0, 0.5, 0.1, 1.5);
     let err = plan(&parcel, &c, &PlanSettings::default()).unwrap_err();
-    assert_eq!(err, PlanError::AboveRotorLimit { modules: 10, limit: 8 });
-    assert!(err.to_string().contains("10 > the autopilot's rotor limit 8"), "{err}");
+    assert_eq!(
+        err,
+        PlanError::AboveRotorLimit {
+            modules: 10,
+            limit: 8
+        }
+    );
+    assert!(
+        err.to_string()
+            .contains("10 > the autopilot's rotor limit 8"),
+        "{err}"
+    );
     let twelve = PlanSettings {
         rotor_limit: 12,
         ..PlanSettings::default()
@@ -117,6 +139,11 @@ fn bad_settings_are_refused_with_the_field_named() {
         let err = plan(&p, &c, &s).unwrap_err();
         assert!(err.to_string().contains(field), "{err} should name {field}");
     }
-    let err = plan(&Parcel::uniform(-0.5, 0.5, 0.1, 0.4), &c, &PlanSettings::default()).unwrap_err();
+    let err = plan(
+        &Parcel::uniform(-0.5, 0.5, 0.1, 0.4),
+        &c,
+        &PlanSettings::default(),
+    )
+    .unwrap_err();
     assert!(err.to_string().contains("length_m"), "{err}");
 }

@@ -125,7 +125,10 @@ pub fn mixer_header(plan: &Plan) -> Result<String, MixerError> {
         out,
         "static constexpr MultirotorMixer::Rotor _config_{GEOMETRY_NAME}[] {{"
     );
+    // Round-off below the printed precision prints as 0, not -0.000000.
+    let clean = |v: f64| if v.abs() < 5e-7 { 0.0 } else { v };
     for row in m.table() {
+        let row = row.map(clean);
         let _ = writeln!(
             out,
             "\t{{ {:9.6}, {:9.6}, {:9.6}, {:9.6} }},",

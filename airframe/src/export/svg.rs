@@ -97,7 +97,10 @@ pub fn top_view(plan: &Plan) -> String {
             .filter(|md| md.edge == g.edge)
             .map(|md| (md.hub_m.x, md.hub_m.y))
             .collect();
-        let along_x = matches!(g.edge, crate::layout::Edge::Left | crate::layout::Edge::Right);
+        let along_x = matches!(
+            g.edge,
+            crate::layout::Edge::Left | crate::layout::Edge::Right
+        );
         hubs.sort_by(|a, b| {
             let (ka, kb) = if along_x { (a.0, b.0) } else { (a.1, b.1) };
             ka.total_cmp(&kb)
@@ -135,7 +138,12 @@ pub fn top_view(plan: &Plan) -> String {
             let _ = writeln!(
                 out,
                 "  <line x1=\"{:.1}\" y1=\"{:.1}\" x2=\"{:.1}\" y2=\"{:.1}\" stroke=\"#c00\" stroke-width=\"1\" marker-start=\"url(#arrow)\" marker-end=\"url(#arrow)\"/>\n  <text x=\"{mu:.1}\" y=\"{:.1}\" fill=\"#c00\" text-anchor=\"middle\" font-size=\"10\">{:.1} cm</text>",
-                pa.0, pa.1, pb.0, pb.1, mv - 3.0, (b - a) * 100.0
+                pa.0,
+                pa.1,
+                pb.0,
+                pb.1,
+                mv - 3.0,
+                (b - a) * 100.0
             );
         }
     }

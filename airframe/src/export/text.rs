@@ -74,7 +74,10 @@ pub fn assembly(plan: &Plan) -> String {
         c.belts
     );
     let belts = s.per_long_side + s.per_short_side;
-    let _ = writeln!(out, "\n3. Belts. {belts} module belts, one per pair of opposite modules:");
+    let _ = writeln!(
+        out,
+        "\n3. Belts. {belts} module belts, one per pair of opposite modules; where a belt crosses the\n   central module, run it under the module's clips:"
+    );
     for k in 0..s.per_long_side {
         let d = p.length_m * (k as f64 + 0.5) / s.per_long_side as f64;
         let _ = writeln!(
@@ -248,7 +251,11 @@ pub fn summary(plan: &Plan) -> String {
         p.width_m,
         p.height_m,
         p.mass_kg,
-        if p.turned { " (turned 90°: x along the longer side)" } else { "" }
+        if p.turned {
+            " (turned 90°: x along the longer side)"
+        } else {
+            ""
+        }
     );
     let _ = writeln!(
         out,
@@ -315,7 +322,11 @@ pub fn summary(plan: &Plan) -> String {
                 ),
                 (true, true, false) => format!("viable, score {:.4}", c.score.unwrap_or(f64::NAN)),
             },
-            if c.modules == plan.modules() { "  <- chosen" } else { "" }
+            if c.modules == plan.modules() {
+                "  <- chosen"
+            } else {
+                ""
+            }
         );
     }
     out

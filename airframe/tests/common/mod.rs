@@ -7,20 +7,40 @@ use parcelgcs_airframe::generator::{GRAVITY_M_S2, Plan};
 pub fn assert_plan_invariants(pl: &Plan) {
     let p = &pl.catalog.propulsion;
     let n = pl.modules();
-    assert!(n >= 4 && n % 2 == 0, "{n} modules");
+    assert!(n >= 4 && n.is_multiple_of(2), "{n} modules");
     assert!(n <= pl.settings.rotor_limit, "{n} > rotor limit");
-    assert!(pl.e_h <= pl.settings.effort_threshold + 1e-12, "e_H {}", pl.e_h);
-    assert!(pl.peak_effort() <= pl.settings.effort_threshold + 1e-9, "peak {}", pl.peak_effort());
-    assert!(pl.layout.min_gap_m > 0.0, "free space {}", pl.layout.min_gap_m);
+    assert!(
+        pl.e_h <= pl.settings.effort_threshold + 1e-12,
+        "e_H {}",
+        pl.e_h
+    );
+    assert!(
+        pl.peak_effort() <= pl.settings.effort_threshold + 1e-9,
+        "peak {}",
+        pl.peak_effort()
+    );
+    assert!(
+        pl.layout.min_gap_m > 0.0,
+        "free space {}",
+        pl.layout.min_gap_m
+    );
     assert!(pl.s_l_m > 0.0);
     // No two propeller discs overlap.
     for (i, a) in pl.layout.modules.iter().enumerate() {
         for b in &pl.layout.modules[i + 1..] {
-            assert!((a.hub_m - b.hub_m).norm() >= p.prop_diameter_m, "discs overlap");
+            assert!(
+                (a.hub_m - b.hub_m).norm() >= p.prop_diameter_m,
+                "discs overlap"
+            );
         }
     }
     // Half the rotors spin each way.
-    let ccw = pl.layout.modules.iter().filter(|m| m.spin == Spin::Ccw).count();
+    let ccw = pl
+        .layout
+        .modules
+        .iter()
+        .filter(|m| m.spin == Spin::Ccw)
+        .count();
     assert_eq!(2 * ccw, n, "spins not balanced");
     // Hover: total thrust is the weight, zero roll, pitch and yaw torque about the CoG.
     let cog = pl.mass.cog_m;
@@ -34,8 +54,14 @@ pub fn assert_plan_invariants(pl: &Plan) {
         yaw += p.km_m * m.spin.yaw_torque_sign() * t;
     }
     let weight = pl.mass.mass_kg * GRAVITY_M_S2;
-    assert!((f - weight).abs() < 1e-9 * weight, "thrust {f} != weight {weight}");
-    assert!(roll.abs() < 1e-9 && pitch.abs() < 1e-9, "roll {roll} pitch {pitch}");
+    assert!(
+        (f - weight).abs() < 1e-9 * weight,
+        "thrust {f} != weight {weight}"
+    );
+    assert!(
+        roll.abs() < 1e-9 && pitch.abs() < 1e-9,
+        "roll {roll} pitch {pitch}"
+    );
     assert!(yaw.abs() < 1e-9, "net yaw torque {yaw}");
     // Centred parcels: the layout is symmetric about both body axes.
     if pl.parcel.cog_offset_m.x == 0.0 && pl.parcel.cog_offset_m.y == 0.0 {
@@ -46,7 +72,10 @@ pub fn assert_plan_invariants(pl: &Plan) {
                         && (o.hub_m.y - sy * m.hub_m.y).abs() < 1e-9
                 })
             };
-            assert!(mirror(-1.0, 1.0) && mirror(1.0, -1.0), "layout not symmetric");
+            assert!(
+                mirror(-1.0, 1.0) && mirror(1.0, -1.0),
+                "layout not symmetric"
+            );
         }
     }
 }
