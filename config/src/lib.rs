@@ -34,8 +34,9 @@ pub use address::{AddressError, MavAddress, Protocol, Resource};
 pub use check::Claim;
 pub use error::{ConfigError, ConfigErrors, Violation};
 pub use sections::{
-    Compression, DaemonConfig, McapConfig, RerunConfig, RouteConfig, SigningConfig,
-    SigningKeyError, SupervisorConfig, VehicleConfig,
+    BatteryAction, BatteryConfig, BatteryModuleConfig, CanAddress, CanAddressError, Compression,
+    DaemonConfig, McapConfig, RerunConfig, RouteConfig, SigningConfig, SigningKeyError,
+    SupervisorConfig, VehicleConfig,
 };
 
 use check::Scope;
@@ -60,6 +61,9 @@ pub struct Config {
     pub mcap: McapConfig,
     /// `[rerun]`.
     pub rerun: RerunConfig,
+    /// `[battery]`: no battery actor when absent.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub battery: Option<BatteryConfig>,
 }
 
 /// Values put in for required keys that are missing, only so that the rest of their section
@@ -135,6 +139,9 @@ impl Config {
         self.validate_routes(&mut Scope::new("", &mut out));
         self.mcap.validate(&mut Scope::new("mcap", &mut out));
         self.rerun.validate(&mut Scope::new("rerun", &mut out));
+        if let Some(battery) = &self.battery {
+            battery.validate(&mut Scope::new("battery", &mut out));
+        }
         self.validate_claims(&mut out);
         out
     }
@@ -172,7 +179,7 @@ impl Config {
         for (i, route) in self.route.iter().enumerate() {
             addresses.push((format!("route[{i}].address"), &route.address));
         }
-        addresses
+        let mut claims: Vec<Claim> = addresses
             .into_iter()
             .flat_map(|(key, address)| {
                 address.resources().into_iter().map(move |resource| Claim {
@@ -181,7 +188,15 @@ impl Config {
                     resource,
                 })
             })
-            .collect()
+            .collect();
+        if let Some(battery) = &self.battery {
+            claims.extend(battery.can.resources().into_iter().map(|resource| Claim {
+                key: "battery.can".to_owned(),
+                value: battery.can.to_string(),
+                resource,
+            }));
+        }
+        claims
     }
 
     /// Two claims on one resource: the later key in the file is the one reported.

@@ -13,8 +13,8 @@ use std::collections::BTreeMap;
 use std::path::PathBuf;
 
 use parcelgcs_config::{
-    Compression, Config, DaemonConfig, McapConfig, RerunConfig, RouteConfig, SigningConfig,
-    SupervisorConfig, VehicleConfig, parse,
+    BatteryAction, BatteryConfig, BatteryModuleConfig, Compression, Config, DaemonConfig,
+    McapConfig, RerunConfig, RouteConfig, SigningConfig, SupervisorConfig, VehicleConfig, parse,
 };
 use toml::Value;
 
@@ -75,6 +75,39 @@ fn fully_populated() -> Config {
             connect_url: Some("rerun+http://127.0.0.1:9876/proxy".into()),
             queue_depth: 2048,
         },
+        battery: Some(BatteryConfig {
+            can: "slcan:/dev/ttyACM0:115200".parse().unwrap(),
+            bitrate_kbps: 500,
+            replay_speed: 2.0,
+            cells_in_series: 6,
+            discharged_cell_v: 3.4,
+            cell_hysteresis_v: 0.2,
+            discharged_soc_pct: 20,
+            soc_hysteresis_pct: 3,
+            discharged_flags: vec!["overload".into()],
+            discharged_hold_ms: 1000,
+            lost_after_ms: 2000,
+            warn_discharged: 2,
+            return_discharged: 3,
+            land_discharged: 4,
+            lost_action: BatteryAction::Return,
+            imbalance_soc_pct: 20,
+            imbalance_action: BatteryAction::None,
+            module: vec![
+                BatteryModuleConfig {
+                    node_id: 20,
+                    motor: 1,
+                    belt: 1,
+                    mavlink_battery_id: Some(0),
+                },
+                BatteryModuleConfig {
+                    node_id: 21,
+                    motor: 2,
+                    belt: 1,
+                    mavlink_battery_id: None,
+                },
+            ],
+        }),
     }
 }
 
@@ -87,6 +120,12 @@ key_hex = \"0101010101010101010101010101010101010101010101010101010101010101\"
 [[route]]
 name = \"qgc\"
 address = \"udpout:127.0.0.1:14550\"
+[battery]
+can = \"socketcan:can0\"
+[[battery.module]]
+node_id = 10
+motor = 1
+belt = 1
 ";
 
 fn to_value(config: &Config) -> Value {

@@ -6,6 +6,7 @@
 //! line in `Config::validate`; if it listens on a port or opens a device, one line in
 //! `Config::claims` too. The reference test then fails until `docs/config.md` lists its keys.
 
+pub mod battery;
 pub mod daemon;
 pub mod mcap;
 pub mod rerun;
@@ -13,6 +14,7 @@ pub mod route;
 pub mod supervisor;
 pub mod vehicle;
 
+pub use battery::{BatteryAction, BatteryConfig, BatteryModuleConfig, CanAddress, CanAddressError};
 pub use daemon::DaemonConfig;
 pub use mcap::{Compression, McapConfig};
 pub use rerun::RerunConfig;
