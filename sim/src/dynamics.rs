@@ -60,6 +60,9 @@ pub struct Rotor {
     pub km_signed_m: f64,
     pub max_thrust_n: f64,
     pub time_constant_s: f64,
+    /// Moment about the CoG per newton of thrust, body FRD, m: p × axis − km·axis (precomputed
+    /// because the integrator needs it four times a step).
+    pub moment_per_thrust_m: Vector3<f64>,
 }
 
 /// The mass, geometry and rotors of the drone, ready for integration.
@@ -78,6 +81,9 @@ pub struct Airframe {
     pub centre_of_pressure_from_cog_m: Vector3<f64>,
     /// The parcel's four bottom corners w.r.t. the CoG, m.
     pub contact_points_from_cog_m: [Vector3<f64>; 4],
+    /// The largest distance of a contact point from the CoG, m: above this height no contact is
+    /// possible whatever the attitude.
+    pub contact_radius_m: f64,
 }
 
 impl Airframe {
@@ -134,12 +140,16 @@ impl Airframe {
                     what: "km is negative",
                 });
             }
+            let position = drone.rotor_position_from_cog(r);
+            let axis = r.axis / norm;
+            let km_signed = r.spin.yaw_torque_sign() * r.km_m;
             rotors.push(Rotor {
-                position_from_cog_m: drone.rotor_position_from_cog(r),
-                axis: r.axis / norm,
-                km_signed_m: r.spin.yaw_torque_sign() * r.km_m,
+                position_from_cog_m: position,
+                axis,
+                km_signed_m: km_signed,
                 max_thrust_n: r.max_thrust_n,
                 time_constant_s: r.time_constant_s,
+                moment_per_thrust_m: position.cross(&axis) - axis * km_signed,
             });
         }
         let size = drone.parcel_size_m;
@@ -147,6 +157,13 @@ impl Airframe {
         // The parcel hangs below the IMU: its top face is at z = 0 and its bottom at z = h.
         let centre = Vector3::new(0.0, 0.0, 0.5 * h) - drone.cog_m;
         let corner = |sx: f64, sy: f64| Vector3::new(sx * 0.5 * l, sy * 0.5 * w, h) - drone.cog_m;
+        let contact_points = [
+            corner(1.0, 1.0),
+            corner(1.0, -1.0),
+            corner(-1.0, 1.0),
+            corner(-1.0, -1.0),
+        ];
+        let contact_radius_m = contact_points.iter().map(|c| c.norm()).fold(0.0, f64::max);
         Ok(Self {
             mass_kg: drone.mass_kg,
             inertia_kg_m2: j,
@@ -155,12 +172,8 @@ impl Airframe {
             rotors,
             face_area_m2: Vector3::new(w * h, l * h, l * w),
             centre_of_pressure_from_cog_m: centre,
-            contact_points_from_cog_m: [
-                corner(1.0, 1.0),
-                corner(1.0, -1.0),
-                corner(-1.0, 1.0),
-                corner(-1.0, -1.0),
-            ],
+            contact_points_from_cog_m: contact_points,
+            contact_radius_m,
         })
     }
 
@@ -553,7 +566,11 @@ impl Physics {
         }
         let mut force_w = rot * force_b;
         // Ground contact at the parcel's bottom corners.
-        if let Some(g) = &env.ground {
+        if let Some(g) = env
+            .ground
+            .as_ref()
+            .filter(|_| x.p.z + af.contact_radius_m > 0.0)
+        {
             for c in &af.contact_points_from_cog_m {
                 let r_w = rot * c;
                 let depth = x.p.z + r_w.z;

@@ -25,7 +25,7 @@
 
 use crate::math::ONE_G;
 use crate::params::ParamStore;
-use nalgebra::{Matrix2, UnitQuaternion, Vector2, Vector3};
+use nalgebra::{Matrix2, Quaternion, UnitQuaternion, Vector2, Vector3};
 use std::collections::VecDeque;
 
 /// One IMU sample: what the gyro and accelerometer read, body FRD.
@@ -90,13 +90,23 @@ impl FilterState {
         }
     }
 
-    fn predict(&mut self, s: &ImuSample, acc_noise: f64) {
+    /// Strapdown propagation of attitude, velocity and position.
+    fn propagate(&mut self, s: &ImuSample) {
         let dt = s.dt_s;
-        let w = s.gyro_rad_s - self.gyro_bias;
-        self.q *= UnitQuaternion::from_scaled_axis(w * dt);
+        let w = (s.gyro_rad_s - self.gyro_bias) * (0.5 * dt);
+        // First-order quaternion step, renormalised: for the few milliradians an IMU period turns
+        // the body, the error is third order in the angle and it saves the trigonometry.
+        let dq = Quaternion::new(1.0, w.x, w.y, w.z);
+        self.q = UnitQuaternion::new_normalize(self.q.into_inner() * dq);
         let a = self.q * s.accel_m_s2 + Vector3::new(0.0, 0.0, ONE_G);
         self.p += self.v * dt + a * (0.5 * dt * dt);
         self.v += a * dt;
+    }
+
+    /// Propagation plus covariance (the delayed state only: the output state needs no P).
+    fn predict(&mut self, s: &ImuSample, acc_noise: f64) {
+        self.propagate(s);
+        let dt = s.dt_s;
         let f = Matrix2::new(1.0, dt, 0.0, 1.0);
         let q2 = acc_noise * acc_noise;
         let qm = Matrix2::new(
@@ -246,12 +256,12 @@ impl Estimator {
         if fused {
             self.output = self.delayed;
             for b in &self.imu {
-                self.output.predict(b, self.cfg.acc_noise);
+                self.output.propagate(b);
             }
         } else if self.imu.is_empty() {
             self.output = self.delayed;
         } else {
-            self.output.predict(&s, self.cfg.acc_noise);
+            self.output.propagate(&s);
         }
     }
 

@@ -95,8 +95,46 @@ pub struct VehicleStatus {
     pub offboard_available: bool,
 }
 
+/// Commander/navigator parameters, cached so the 100 Hz loop does no name look-ups.
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct NavParams {
+    of_loss_us: u64,
+    obl_rc_act: i32,
+    takeoff_alt: f64,
+    tko_speed: f64,
+    land_speed: f64,
+    xy_cruise: f64,
+    low_thrust: f64,
+    lnd_z_vel: f64,
+    lnd_xy_vel: f64,
+    lnd_trig_us: u64,
+    disarm_land_s: f64,
+    disarm_preflight_s: f64,
+}
+
+impl NavParams {
+    fn from_params(p: &ParamStore) -> Self {
+        let thr_min = p.f("MPC_THR_MIN");
+        Self {
+            of_loss_us: (p.f("COM_OF_LOSS_T").max(0.0) * 1e6) as u64,
+            obl_rc_act: p.int("COM_OBL_RC_ACT"),
+            takeoff_alt: p.f("MIS_TAKEOFF_ALT"),
+            tko_speed: p.f("MPC_TKO_SPEED"),
+            land_speed: p.f("MPC_LAND_SPEED"),
+            xy_cruise: p.f("MPC_XY_CRUISE"),
+            low_thrust: thr_min + p.f("LNDMC_LOW_T_THR") * (p.f("MPC_THR_HOVER") - thr_min),
+            lnd_z_vel: p.f("LNDMC_Z_VEL_MAX"),
+            lnd_xy_vel: p.f("LNDMC_XY_VEL_MAX"),
+            lnd_trig_us: (p.f("LNDMC_TRIG_TIME").max(0.0) * 1e6) as u64,
+            disarm_land_s: p.f("COM_DISARM_LAND"),
+            disarm_preflight_s: p.f("COM_DISARM_PRFLT"),
+        }
+    }
+}
+
 #[derive(Debug, Clone)]
 pub struct Vehicle {
+    nav: NavParams,
     params: ParamStore,
     params_revision: u64,
     rates: LoopRates,
@@ -141,6 +179,7 @@ impl Vehicle {
     pub fn new(params: ParamStore, rates: LoopRates) -> Self {
         let imu_hz = rates.imu_hz;
         let mut v = Self {
+            nav: NavParams::from_params(&params),
             estimator: Estimator::new(EstimatorConfig::from_params(&params)),
             rate: RateController::new(RateGains::from_params(&params)),
             att_gains: AttitudeGains::from_params(&params),
@@ -205,6 +244,7 @@ impl Vehicle {
         self.pos.gains = PositionGains::from_params(p);
         self.estimator.set_config(EstimatorConfig::from_params(p));
         self.thr_mdl_fac = p.f("THR_MDL_FAC");
+        self.nav = NavParams::from_params(p);
         let imu_hz = self.rates.imu_hz;
         self.gyro_lpf = LowPass2p::new(imu_hz, p.f("IMU_GYRO_CUTOFF"));
         self.dgyro_lpf = LowPass2p::new(imu_hz, p.f("IMU_DGYRO_CUTOFF"));
@@ -267,7 +307,7 @@ impl Vehicle {
 
     fn offboard_available(&self) -> bool {
         // PX4 needs the offboard stream alive (within COM_OF_LOSS_T) at more than 2 Hz.
-        let loss_us = (self.params.f("COM_OF_LOSS_T").max(0.0) * 1e6) as u64;
+        let loss_us = self.nav.of_loss_us;
         let Some(&last) = self.offboard_times.back() else {
             return false;
         };
@@ -363,7 +403,7 @@ impl Vehicle {
                 self.hold = TrajectorySetpoint::position(est.position_ned_m, yaw);
             }
             FlightMode::Takeoff => {
-                self.takeoff_target_z = est.position_ned_m.z - self.params.f("MIS_TAKEOFF_ALT");
+                self.takeoff_target_z = est.position_ned_m.z - self.nav.takeoff_alt;
                 self.takeoff_sp_z = est.position_ned_m.z;
                 self.hold = TrajectorySetpoint::position(est.position_ned_m, yaw);
             }
@@ -387,7 +427,7 @@ impl Vehicle {
         if self.mode != FlightMode::Offboard || self.offboard_available() {
             return;
         }
-        let action = self.params.int("COM_OBL_RC_ACT");
+        let action = self.nav.obl_rc_act;
         self.say(format!("offboard lost, failsafe action {action}"));
         match action {
             3 => self.enter_mode(FlightMode::ReturnToLaunch),
@@ -404,7 +444,7 @@ impl Vehicle {
         match self.mode {
             FlightMode::Hold => OffboardSetpoint::Trajectory(self.hold),
             FlightMode::Takeoff => {
-                let speed = self.params.f("MPC_TKO_SPEED");
+                let speed = self.nav.tko_speed;
                 self.takeoff_sp_z = (self.takeoff_sp_z - speed * dt).max(self.takeoff_target_z);
                 let climbing = self.takeoff_sp_z > self.takeoff_target_z;
                 let mut sp = self.hold;
@@ -421,12 +461,11 @@ impl Vehicle {
             FlightMode::Land => {
                 let mut sp = self.hold;
                 sp.position_ned_m.z = f64::NAN;
-                sp.velocity_ned_m_s =
-                    Vector3::new(f64::NAN, f64::NAN, self.params.f("MPC_LAND_SPEED"));
+                sp.velocity_ned_m_s = Vector3::new(f64::NAN, f64::NAN, self.nav.land_speed);
                 OffboardSetpoint::Trajectory(sp)
             }
             FlightMode::ReturnToLaunch => {
-                let cruise = self.params.f("MPC_XY_CRUISE");
+                let cruise = self.nav.xy_cruise;
                 let target = Vector3::new(self.home.x, self.home.y, self.rtl_sp.z);
                 let d = target - self.rtl_sp;
                 let step = cruise * dt;
@@ -462,15 +501,13 @@ impl Vehicle {
             self.maybe_landed_since = None;
             return;
         }
-        let p = &self.params;
-        let thr_min = p.f("MPC_THR_MIN");
-        let low = thr_min + p.f("LNDMC_LOW_T_THR") * (p.f("MPC_THR_HOVER") - thr_min);
-        let still = est.velocity_ned_m_s.z.abs() < p.f("LNDMC_Z_VEL_MAX")
-            && est.velocity_ned_m_s.xy().norm() < p.f("LNDMC_XY_VEL_MAX");
-        let quiet = still && self.thrust_sp <= low;
-        let trig_us = (p.f("LNDMC_TRIG_TIME") * 1e6) as u64;
-        let after_land = p.f("COM_DISARM_LAND");
-        let preflight = p.f("COM_DISARM_PRFLT");
+        let p = self.nav;
+        let still = est.velocity_ned_m_s.z.abs() < p.lnd_z_vel
+            && est.velocity_ned_m_s.xy().norm() < p.lnd_xy_vel;
+        let quiet = still && self.thrust_sp <= p.low_thrust;
+        let trig_us = p.lnd_trig_us;
+        let after_land = p.disarm_land_s;
+        let preflight = p.disarm_preflight_s;
         if quiet {
             let since = *self.maybe_landed_since.get_or_insert(self.now_us);
             if !self.landed && self.now_us - since >= trig_us {
