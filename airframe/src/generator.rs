@@ -94,6 +94,8 @@ pub enum PlanError {
         value: f64,
         expected: &'static str,
     },
+    #[error("internal error: {0}")]
+    Internal(&'static str),
     #[error(
         "no layout: 4 modules do not fit on a {length_m:.2} x {width_m:.2} m parcel (each takes {edge_length_m:.3} m of edge); use a bigger parcel or smaller modules"
     )]
@@ -329,7 +331,7 @@ pub fn plan(
         }
     };
     let (max_long, max_short) = (fit_on(l), fit_on(w));
-    let max_pairs = (max_long + max_short).min(MAX_MODULES / 2);
+    let max_pairs = max_long.saturating_add(max_short).min(MAX_MODULES / 2);
     let perimeter = 2.0 * (l + w);
     let r_size = w / (w + l);
     let centred = body.cog_offset_m.x == 0.0 && body.cog_offset_m.y == 0.0;
@@ -444,11 +446,11 @@ pub fn plan(
         return Err(refusal(&body, catalog, settings, &candidates, centred));
     };
     let Some(Some(eval)) = evals.into_iter().nth(chosen) else {
-        return Err(PlanError::Catalog(
-            "internal: chosen candidate lost its layout".into(),
-        ));
+        return Err(PlanError::Internal("chosen candidate lost its layout"));
     };
-    let c = &candidates[chosen];
+    let Some(c) = candidates.get(chosen) else {
+        return Err(PlanError::Internal("chosen candidate out of range"));
+    };
     let (e_h, s_l_m) = (c.e_h, c.s_l_m);
     let score = c.score.unwrap_or(f64::NAN);
     let i = &eval.mass.inertia_kg_m2;
@@ -509,7 +511,7 @@ fn refusal(
         .filter(|c| c.fits)
         .min_by(|a, b| a.e_h.total_cmp(&b.e_h))
     else {
-        return PlanError::Catalog("internal: no candidate".into());
+        return PlanError::Internal("no candidate fits after all");
     };
     if !centred && best.e_h <= settings.effort_threshold {
         let o = body.cog_offset_m;

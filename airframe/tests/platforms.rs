@@ -196,3 +196,22 @@ fn the_assembled_drone_carries_the_plan_s_mass_properties_and_rotors() {
         "a long parcel pitches harder than it rolls"
     );
 }
+
+/// Where the IMU sits (a documented choice): at the central module's centre, which rests on the
+/// top face over the parcel's centre. For platform C the top face is then h_c/2 = 0.035 m below
+/// the IMU, the rotors 3 cm above the top face (z = 0.005 m), and the CoG at
+/// (0.42 x 0.075 + 6 x 0.27 x 0.045) / 2.64 = 0.03955 m below the IMU (parcel centre 0.075 m,
+/// module centres of mass 0.045 m, central module 0).
+#[test]
+fn the_imu_sits_at_the_central_module_s_centre_on_the_top_face() {
+    let pl = plan(&Platform::C.parcel(), &catalog(), &PlanSettings::default()).unwrap();
+    for m in &pl.layout.modules {
+        assert!((m.hub_m.z - 0.005).abs() < 1e-12, "rotor z {}", m.hub_m.z);
+    }
+    let want = (0.42 * 0.075 + 6.0 * 0.27 * 0.045) / 2.64;
+    assert!(
+        (pl.mass.cog_m.z - want).abs() < 1e-12,
+        "CoG z {}",
+        pl.mass.cog_m.z
+    );
+}

@@ -159,3 +159,31 @@ proptest! {
         }
     }
 }
+
+proptest! {
+    #![proptest_config(ProptestConfig { cases: 200, ..ProptestConfig::default() })]
+
+    /// Nothing from outside panics: any catalog that validates and any parcel give a plan or a
+    /// refusal, and every file of a plan can be produced.
+    #[test]
+    fn any_valid_catalog_and_parcel_give_a_plan_or_a_refusal_and_files(
+        diameter in 0.02..0.8f64, extra_edge in 0.0..0.2f64, extra_hub in 0.0..0.3f64,
+        module_mass in 0.01..3.0f64, thrust in 0.1..200.0f64, central_mass in 0.01..5.0f64,
+        l in 0.01..5.0f64, w in 0.01..5.0f64, h in 0.011..5.0f64, m in 0.001..200.0f64,
+    ) {
+        let mut c = Catalog::default_catalog().unwrap();
+        c.propulsion.prop_diameter_m = diameter;
+        c.propulsion.edge_length_m = diameter + extra_edge;
+        c.propulsion.hub_offset_m = diameter / 2.0 + extra_hub;
+        c.propulsion.mass_kg = module_mass;
+        c.propulsion.rotor_mass_kg = module_mass / 100.0;
+        c.propulsion.max_thrust_n = thrust;
+        c.central.mass_kg = central_mass;
+        prop_assume!(c.validate().is_ok());
+        let s = PlanSettings { rotor_limit: 128, ..PlanSettings::default() };
+        if let Ok(pl) = plan(&Parcel::uniform(l, w, h, m), &c, &s) {
+            common::assert_plan_invariants(&pl);
+            prop_assert!(parcelgcs_airframe::export::files(&pl).is_ok());
+        }
+    }
+}
