@@ -334,3 +334,69 @@ fn a_turned_parcel_s_files_fly_along_its_longer_side() {
         .fold(0.0f64, |a, m| a.max(m.hub_m.x.abs()));
     assert!(max_x > 0.5, "x runs along the 1 m side");
 }
+
+/// Interop: Python reads the geometry file with its own TOML parser, builds the effectiveness
+/// matrix from PX4's documented formula, takes numpy's pseudo-inverse and applies PX4's
+/// normalisation; the table must match the header we wrote, for layouts of 6, 8 and 10 rotors.
+#[test]
+fn numpy_s_pseudo_inverse_of_the_geometry_file_gives_the_mixer_we_wrote() {
+    const SCRIPT: &str = r#"
+import sys, tomllib, numpy as np
+g = tomllib.load(open(sys.argv[1], 'rb'))
+d = g['rotor_default']
+cols = []
+for r in g['rotors']:
+    p = np.array(r['position']); a = np.array(r.get('axis', d['axis'])); a = a / np.linalg.norm(a)
+    s = 1.0 if r['direction'] == 'CCW' else -1.0
+    ct, cm = r.get('Ct', d['Ct']), r.get('Cm', d['Cm'])
+    cols.append(np.concatenate([ct * np.cross(p, a) - cm * a * s, ct * a]))
+B = np.linalg.pinv(np.array(cols).T)
+n = B.shape[0]
+norms = np.linalg.norm(B, axis=0); mx = np.abs(B).max(axis=0)
+sc = [max(norms[0], norms[1]) / np.sqrt(n / 2.0)] * 2 + [mx[2]] + [max(mx[3], mx[4])] * 2
+sc.append(-B[:, 5].sum() / np.count_nonzero(B[:, 5]))
+sc = np.array(sc); sc[np.abs(sc) < 1e-3] = 1.0
+P = B / sc
+for row in P:
+    print(row[0], row[1], row[2], -row[5])
+"#;
+    let c = Catalog::default_catalog().unwrap();
+    let python = Path::new(env!("CARGO_MANIFEST_DIR")).join("../.venv/bin/python");
+    for (parcel, limit) in [
+        (Platform::C.parcel(), 8),
+        (Parcel::uniform(1.0, 0.25, 0.08, 1.2), 8),
+        (Parcel::uniform(1.0, 0.5, 0.1, 1.5), 12),
+    ] {
+        let s = PlanSettings {
+            rotor_limit: limit,
+            ..PlanSettings::default()
+        };
+        let pl = plan(&parcel, &c, &s).unwrap();
+        let dir = out_dir(&format!("numpy_mix_{}", pl.modules()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let path = dir.join("parcel_drone.toml");
+        std::fs::write(&path, px4::geometry_toml(&pl)).unwrap();
+        let out = Command::new(&python)
+            .args(["-c", SCRIPT])
+            .arg(&path)
+            .output()
+            .unwrap_or_else(|e| panic!("cannot run {}: {e}", python.display()));
+        assert!(
+            out.status.success(),
+            "{}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+        let numpy: Vec<Vec<f64>> = String::from_utf8_lossy(&out.stdout)
+            .lines()
+            .map(|l| l.split_whitespace().map(|v| v.parse().unwrap()).collect())
+            .collect();
+        let ours = px4::plan_mix(&pl).unwrap().table();
+        assert_eq!(numpy.len(), pl.modules());
+        for (a, b) in numpy.iter().zip(&ours) {
+            for k in 0..4 {
+                // The geometry file carries 6 decimals, so agreement is to about 1e-5.
+                assert!((a[k] - b[k]).abs() < 1e-4, "numpy {a:?} vs ours {b:?}");
+            }
+        }
+    }
+}
