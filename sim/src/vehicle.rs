@@ -38,6 +38,25 @@ pub enum FlightMode {
     ReturnToLaunch,
     /// OFFBOARD.
     Offboard,
+    /// AUTO.MISSION: fly the uploaded mission items in order.
+    Mission,
+}
+
+/// One mission step, already in the local NED frame.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum MissionItem {
+    /// Fly to a point and (optionally) wait there.
+    Waypoint {
+        position_ned_m: Vector3<f64>,
+        acceptance_m: f64,
+        hold_s: f64,
+    },
+    /// Climb to this height above the current position.
+    Takeoff {
+        altitude_m: f64,
+    },
+    Land,
+    ReturnToLaunch,
 }
 
 /// An offboard setpoint (what SET_POSITION_TARGET_LOCAL_NED / SET_ATTITUDE_TARGET carry).
@@ -65,6 +84,8 @@ pub enum CommandError {
     OffboardNotAvailable,
     #[error("not armed")]
     NotArmed,
+    #[error("no mission uploaded")]
+    NoMission,
 }
 
 /// Loop rates.
@@ -171,6 +192,11 @@ pub struct Vehicle {
     rate_sp: Vector3<f64>,
     motors: [f64; MAX_ROTORS],
     messages: VecDeque<String>,
+    mission: Vec<MissionItem>,
+    mission_current: usize,
+    mission_sub: Option<FlightMode>,
+    mission_hold_until_us: Option<u64>,
+    mission_reached: VecDeque<u16>,
 }
 
 const MAX_MESSAGES: usize = 32;
@@ -219,6 +245,11 @@ impl Vehicle {
             rate_sp: Vector3::zeros(),
             motors: [0.0; MAX_ROTORS],
             messages: VecDeque::with_capacity(MAX_MESSAGES),
+            mission: Vec::new(),
+            mission_current: 0,
+            mission_sub: None,
+            mission_hold_until_us: None,
+            mission_reached: VecDeque::with_capacity(16),
         };
         v.hold = TrajectorySetpoint::position(Vector3::zeros(), 0.0);
         v
@@ -299,6 +330,28 @@ impl Vehicle {
 
     pub fn home(&self) -> Vector3<f64> {
         self.home
+    }
+
+    /// Replace the mission (MISSION protocol upload); the current item restarts at 0.
+    pub fn set_mission(&mut self, items: Vec<MissionItem>) {
+        self.mission = items;
+        self.mission_current = 0;
+        self.mission_sub = None;
+        self.mission_hold_until_us = None;
+    }
+
+    pub fn mission(&self) -> &[MissionItem] {
+        &self.mission
+    }
+
+    /// The mission item being flown (MISSION_CURRENT).
+    pub fn mission_current(&self) -> usize {
+        self.mission_current
+    }
+
+    /// Items reached since the last call (MISSION_ITEM_REACHED).
+    pub fn take_reached(&mut self) -> Vec<u16> {
+        self.mission_reached.drain(..).collect()
     }
 
     pub fn push_vision(&mut self, s: VisionSample) {
@@ -415,6 +468,12 @@ impl Vehicle {
                 self.hold = TrajectorySetpoint::position(est.position_ned_m, yaw);
             }
             FlightMode::Offboard => {}
+            FlightMode::Mission => {
+                self.hold = TrajectorySetpoint::position(est.position_ned_m, yaw);
+                self.rtl_sp = est.position_ned_m;
+                self.mission_sub = None;
+                self.mission_hold_until_us = None;
+            }
         }
         if mode != self.mode {
             self.say(format!("mode {mode:?}"));
@@ -491,6 +550,94 @@ impl Vehicle {
             FlightMode::Offboard => self
                 .offboard
                 .unwrap_or(OffboardSetpoint::Trajectory(self.hold)),
+            FlightMode::Mission => self.navigate_mission(dt),
+        }
+    }
+
+    /// Move the carrot `rtl_sp` towards `target` at MPC_XY_CRUISE; true once it is there.
+    fn carrot(&mut self, target: Vector3<f64>, dt: f64) -> (TrajectorySetpoint, bool) {
+        let cruise = self.nav.xy_cruise;
+        let d = target - self.rtl_sp;
+        let step = cruise * dt;
+        let arrived = d.norm() <= step;
+        if arrived {
+            self.rtl_sp = target;
+        } else {
+            self.rtl_sp += d.normalize() * step;
+        }
+        let mut sp = TrajectorySetpoint::position(self.rtl_sp, self.hold.yaw_rad);
+        if !arrived {
+            sp.velocity_ned_m_s = d.normalize() * cruise;
+        }
+        (sp, arrived)
+    }
+
+    fn mission_item_done(&mut self) {
+        self.mission_reached
+            .push_back(self.mission_current.min(u16::MAX as usize) as u16);
+        self.mission_current += 1;
+        self.mission_sub = None;
+        self.mission_hold_until_us = None;
+        let est = self.estimate();
+        self.rtl_sp = est.position_ned_m;
+        self.hold = TrajectorySetpoint::position(est.position_ned_m, yaw_of(&est.attitude));
+    }
+
+    fn navigate_mission(&mut self, dt: f64) -> OffboardSetpoint {
+        let est = self.estimate();
+        let Some(item) = self.mission.get(self.mission_current).copied() else {
+            // Mission complete: PX4 loiters at the last point.
+            self.say("mission finished".into());
+            self.enter_mode(FlightMode::Hold);
+            return OffboardSetpoint::Trajectory(self.hold);
+        };
+        match item {
+            MissionItem::Waypoint {
+                position_ned_m,
+                acceptance_m,
+                hold_s,
+            } => {
+                let (sp, at_carrot) = self.carrot(position_ned_m, dt);
+                let close = (est.position_ned_m - position_ned_m).norm() <= acceptance_m.max(0.05);
+                if at_carrot && close {
+                    let until = *self
+                        .mission_hold_until_us
+                        .get_or_insert(self.now_us + (hold_s.max(0.0) * 1e6) as u64);
+                    if self.now_us >= until {
+                        self.mission_item_done();
+                    }
+                }
+                OffboardSetpoint::Trajectory(sp)
+            }
+            MissionItem::Takeoff { altitude_m } => {
+                if self.mission_sub.is_none() {
+                    self.landed = false;
+                    self.takeoff_sp_z = est.position_ned_m.z;
+                    self.takeoff_target_z = est.position_ned_m.z - altitude_m.max(0.1);
+                    self.mission_sub = Some(FlightMode::Takeoff);
+                }
+                let speed = self.nav.tko_speed;
+                self.takeoff_sp_z = (self.takeoff_sp_z - speed * dt).max(self.takeoff_target_z);
+                let mut sp = self.hold;
+                sp.position_ned_m.z = self.takeoff_sp_z;
+                if (est.position_ned_m.z - self.takeoff_target_z).abs() < 0.15
+                    && self.takeoff_sp_z <= self.takeoff_target_z
+                {
+                    self.mission_item_done();
+                }
+                OffboardSetpoint::Trajectory(sp)
+            }
+            MissionItem::Land => {
+                // The land detector ends the mission by disarming.
+                let mut sp = self.hold;
+                sp.position_ned_m.z = f64::NAN;
+                sp.velocity_ned_m_s = Vector3::new(f64::NAN, f64::NAN, self.nav.land_speed);
+                OffboardSetpoint::Trajectory(sp)
+            }
+            MissionItem::ReturnToLaunch => {
+                self.enter_mode(FlightMode::ReturnToLaunch);
+                OffboardSetpoint::Trajectory(self.hold)
+            }
         }
     }
 

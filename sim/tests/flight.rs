@@ -369,3 +369,35 @@ fn on_the_rig_a_rate_step_moves_only_the_free_axis() {
         }
     }
 }
+
+#[test]
+fn a_mission_takes_off_visits_its_waypoints_and_lands() {
+    use parcelgcs_sim::vehicle::MissionItem;
+    let mut sim = Sim::new(&quad_x(), SimConfig::default()).unwrap();
+    assert!(sim.run_until(2.0, |s| s.estimate().position_valid));
+    let z = sim.estimate().position_ned_m.z - 1.5;
+    let wp = |x: f64, y: f64| MissionItem::Waypoint {
+        position_ned_m: Vector3::new(x, y, z),
+        acceptance_m: 0.2,
+        hold_s: 0.5,
+    };
+    sim.vehicle_mut().set_mission(vec![
+        MissionItem::Takeoff { altitude_m: 1.5 },
+        wp(2.0, 0.0),
+        wp(2.0, 2.0),
+        MissionItem::Land,
+    ]);
+    sim.arm().unwrap();
+    sim.set_mode(FlightMode::Mission).unwrap();
+    let mut reached = Vec::new();
+    let mut at_corner = false;
+    let done = sim.run_until(60.0, |s| {
+        let p = s.truth().position_ned_m;
+        at_corner |= (p.xy() - nalgebra::Vector2::new(2.0, 2.0)).norm() < 0.3;
+        !s.status().armed
+    });
+    reached.extend(sim.vehicle_mut().take_reached());
+    assert!(done, "the mission must end landed and disarmed");
+    assert!(at_corner, "the second waypoint must be visited");
+    assert_eq!(reached, vec![0, 1, 2]);
+}
