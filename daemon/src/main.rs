@@ -1,3 +1,82 @@
 //! `parcelgcs`: the ground-control daemon's command line. Thin: parses arguments, sets up tracing,
 //! loads the config and hands over to the library crates.
-fn main() {}
+
+mod logging;
+mod plan;
+mod run;
+mod wiring;
+
+use std::path::PathBuf;
+use std::process::ExitCode;
+
+use clap::{Parser, Subcommand};
+
+#[derive(Debug, Parser)]
+#[command(name = "parcelgcs", version, about = "Ground control for reconfigurable parcel drones")]
+struct Cli {
+    /// Log format on stderr: human-readable, or one JSON object per line.
+    #[arg(long, value_enum, default_value_t = logging::LogFormat::Human, global = true)]
+    log_format: logging::LogFormat,
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Debug, Subcommand)]
+enum Command {
+    /// Run the daemon with the actors the config enables.
+    Run {
+        #[arg(long)]
+        config: PathBuf,
+    },
+    /// Propose the module layout for a parcel and write every file the vehicle needs.
+    Plan(plan::PlanArgs),
+    /// Work with config files.
+    Config {
+        #[command(subcommand)]
+        command: ConfigCommand,
+    },
+}
+
+#[derive(Debug, Subcommand)]
+enum ConfigCommand {
+    /// Validate a config file and print it resolved, with every default filled in.
+    Check { file: PathBuf },
+}
+
+fn main() -> ExitCode {
+    let cli = Cli::parse();
+    match cli.command {
+        Command::Config { command: ConfigCommand::Check { file } } => config_check(&file),
+        Command::Plan(args) => match plan::run(&args) {
+            Ok(()) => ExitCode::SUCCESS,
+            Err(e) => {
+                eprintln!("parcelgcs plan: {e:#}");
+                ExitCode::from(2)
+            }
+        },
+        Command::Run { config } => {
+            let layer = logging::init(cli.log_format);
+            match run::run(&config, layer) {
+                Ok(()) => ExitCode::SUCCESS,
+                Err(e) => {
+                    tracing::error!("{e:#}");
+                    eprintln!("parcelgcs: {e:#}");
+                    ExitCode::FAILURE
+                }
+            }
+        }
+    }
+}
+
+fn config_check(file: &std::path::Path) -> ExitCode {
+    match parcelgcs_config::load(file) {
+        Ok(cfg) => {
+            print!("{}", cfg.to_toml_string());
+            ExitCode::SUCCESS
+        }
+        Err(errors) => {
+            eprintln!("{errors}");
+            ExitCode::from(2)
+        }
+    }
+}

@@ -1,0 +1,84 @@
+//! `parcelgcs run`: build the bus and the supervisor, start what the config enables, wait for a
+//! signal, shut down in order.
+
+use std::path::Path;
+use std::time::Duration;
+
+use anyhow::Context as _;
+use parcelgcs_actors::log_layer::BusLogLayer;
+use parcelgcs_actors::supervisor::{Backoff, Restart, Stage, Supervisor};
+use parcelgcs_actors::vehicle::VehicleLink;
+use parcelgcs_actors::{Bus, BusCapacity, Clock};
+use tokio::signal::unix::{SignalKind, signal};
+use tracing::{error, info, warn};
+
+pub fn run(config: &Path, log_layer: BusLogLayer) -> anyhow::Result<()> {
+    let cfg = parcelgcs_config::load(config).map_err(|e| anyhow::anyhow!("{e}"))?;
+    let rt = tokio::runtime::Builder::new_multi_thread()
+        .enable_all()
+        .thread_name("parcelgcs")
+        .build()
+        .context("start the async runtime")?;
+    rt.block_on(run_async(cfg, log_layer))
+}
+
+async fn run_async(cfg: parcelgcs_config::Config, log_layer: BusLogLayer) -> anyhow::Result<()> {
+    let clock = Clock::new();
+    let bus = Bus::new(
+        clock,
+        BusCapacity { per_topic: 1024, firehose: cfg.mcap.queue_depth.max(1024) },
+    );
+    log_layer.attach(bus.clone());
+    let s = &cfg.supervisor;
+    let backoff = Backoff {
+        initial: Duration::from_millis(s.restart_initial_backoff_ms),
+        max: Duration::from_millis(s.restart_max_backoff_ms),
+        multiplier: s.restart_backoff_multiplier,
+        reset_after: Duration::from_millis(s.restart_reset_after_ms),
+    };
+    let mut sup = Supervisor::new(bus.clone(), backoff);
+    let mut escalations = sup.escalations().context("escalation channel")?;
+
+    crate::wiring::spawn_loggers(&mut sup, &cfg);
+    if let Some(v) = &cfg.vehicle {
+        let (link, _handle) = VehicleLink::new(v.clone(), cfg.route.clone());
+        let link = std::sync::Arc::new(link);
+        sup.spawn("vehicle", Stage::Link, Restart::Backoff, v.critical, move |ctx| {
+            let link = link.clone();
+            async move { link.run(ctx).await }
+        });
+    }
+    info!(vehicle = %cfg.daemon.vehicle_name, "parcelgcs running");
+
+    let mut sigint = signal(SignalKind::interrupt()).context("install SIGINT handler")?;
+    let mut sigterm = signal(SignalKind::terminate()).context("install SIGTERM handler")?;
+    tokio::select! {
+        _ = sigint.recv() => info!("SIGINT: shutting down"),
+        _ = sigterm.recv() => info!("SIGTERM: shutting down"),
+        Some(e) = escalations.recv() => {
+            error!(actor = e.actor, error = %e.error, fatal = e.fatal, "critical actor failed");
+            if !e.fatal {
+                // A critical link that restarts keeps the daemon up; only a final failure
+                // ends the run. Wait for a signal as usual.
+                tokio::select! {
+                    _ = sigint.recv() => info!("SIGINT: shutting down"),
+                    _ = sigterm.recv() => info!("SIGTERM: shutting down"),
+                }
+            }
+        }
+    }
+    // A second Ctrl-C during the ordered shutdown exits at once.
+    tokio::spawn(async move {
+        if sigint.recv().await.is_some() {
+            eprintln!("parcelgcs: second SIGINT, exiting now");
+            std::process::exit(130);
+        }
+    });
+    let deadline = Duration::from_millis(cfg.daemon.shutdown_deadline_ms);
+    let report = sup.shutdown(deadline).await;
+    if !report.stragglers.is_empty() {
+        warn!(stragglers = ?report.stragglers, "shutdown deadline passed");
+    }
+    info!("parcelgcs stopped");
+    Ok(())
+}
