@@ -38,6 +38,7 @@ def full(path):
         by_topic = Counter()
         channels = {}
         positions = []
+        poses = []
         log_times_ok = True
         for schema, channel, message in reader.iter_messages(log_time_order=False):
             by_topic[channel.topic] += 1
@@ -52,9 +53,13 @@ def full(path):
                 log_times_ok = False
             if channel.topic == "/vehicle/local_position":
                 positions.append([body["x_m"], body["y_m"], body["z_m"]])
+            if channel.topic == "/vehicle/pose":
+                p, o = body["pose"]["position"], body["pose"]["orientation"]
+                poses.append([body["frame_id"], p["x"], p["y"], p["z"], o["x"], o["y"], o["z"], o["w"]])
         out["by_topic"] = by_topic
         out["channels"] = channels
         out["positions"] = positions
+        out["poses"] = poses
         out["log_time_is_publish_time"] = log_times_ok
         out["metadata"] = [{"name": m.name, "metadata": m.metadata} for m in reader.iter_metadata()]
     with open(path, "rb") as f:

@@ -19,6 +19,7 @@
 //! the open chunk, a power cut may lose what the OS had not written back). A file can pass
 //! `max_file_size_mb` by up to one compressed chunk.
 
+pub mod foxglove;
 pub mod naming;
 pub mod pipe;
 pub mod writer;

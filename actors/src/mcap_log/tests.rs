@@ -123,6 +123,8 @@ fn settings(dir: &Path, chunk_bytes: u64) -> FileSettings {
         max_file_duration_ns: u64::MAX,
         chunk_bytes,
         compression: Some(mcap::Compression::Zstd),
+        // The counting tests count bus messages; the pose channel has its own test.
+        derive_pose: false,
     }
 }
 
@@ -218,7 +220,36 @@ async fn a_run_with_several_topics_passes_the_python_reader_with_crc_validation(
         .filter_map(Value::as_u64)
         .sum();
     assert_eq!(report["statistics"]["message_count"].as_u64(), Some(total));
-    assert_eq!(last.written, total, "the counters match the file");
+    assert_eq!(
+        by_topic["/vehicle/pose"], 100,
+        "a foxglove pose per position"
+    );
+    assert_eq!(
+        last.written + 100,
+        total,
+        "the counters match the file (poses are derived)"
+    );
+    assert_eq!(
+        report["channels"]["/vehicle/pose"]["schema_name"],
+        "foxglove.PoseInFrame"
+    );
+    // The first position precedes every attitude: identity. The last one follows attitude 98
+    // (roll 0.98 rad, pitch -0.02, yaw 1.5).
+    let poses = report["poses"].as_array().expect("poses");
+    assert_eq!(
+        poses[0],
+        serde_json::json!(["ned", 0.0, 0.0, -2.0, 0.0, 0.0, 0.0, 1.0])
+    );
+    let q = crate::rerun_log::pose::quaternion_from_euler(0.01 * 98.0, -0.02, 1.5);
+    let p99 = &poses[99];
+    assert_eq!(p99[1].as_f64(), Some(49.5));
+    for (k, want) in q.iter().enumerate() {
+        let got = p99[4 + k].as_f64().unwrap_or(f64::NAN);
+        assert!(
+            (got - f64::from(*want)).abs() < 1e-6,
+            "orientation {k}: {p99}"
+        );
+    }
     assert_eq!(
         report["non_seeking_messages"].as_u64(),
         Some(total),
@@ -637,5 +668,73 @@ fn uncompressed_chunks_are_written_when_configured() {
         serde_json::json!([""]),
         "mcap's name for none"
     );
-    assert_eq!(report["statistics"]["message_count"], 10);
+    // Ten positions and their ten derived poses.
+    assert_eq!(report["statistics"]["message_count"], 20);
+}
+
+#[tokio::test]
+async fn a_writer_that_falls_behind_drops_and_counts_and_the_bus_never_waits() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let bus = Bus::new(Clock::new(), BusCapacity::default());
+    let cancel = CancellationToken::new();
+    let ctx = ActorCtx {
+        name: "mcap",
+        bus: bus.clone(),
+        cancel: cancel.clone(),
+        restarts: 0,
+    };
+    // The writer's first open blocks until the test opens the gate: a disk that stalls.
+    let (gate_tx, gate_rx) = std::sync::mpsc::channel::<()>();
+    let opener: Opener = Box::new(move |path: &Path| {
+        let _ = gate_rx.recv();
+        let file = std::fs::OpenOptions::new()
+            .write(true)
+            .create_new(true)
+            .open(path)?;
+        Ok(Box::new(file) as Box<dyn Write + Send>)
+    });
+    let cfg = McapConfig {
+        queue_depth: 16,
+        ..config(dir.path())
+    };
+    let mut stats = bus.subscribe::<LoggerStats>();
+    let logger = tokio::spawn(run_with_opener(ctx, cfg, "v".into(), opener));
+
+    for i in 0..500 {
+        bus.publish(position(i));
+    }
+    // Wait for the counters to show the async side took all 500 off the bus: 16 queued, the
+    // rest dropped because the queue was full.
+    let mut seen_before_final = 0u64;
+    loop {
+        let s = stats.recv().await.expect("bus open").msg;
+        seen_before_final += 1;
+        if s.dropped >= 484 {
+            break;
+        }
+    }
+    gate_tx.send(()).expect("writer waiting at the gate");
+    cancel.cancel();
+    logger.await.expect("logger task").expect("logger ran");
+    let mut last = None;
+    while let Some(s) = stats.try_recv() {
+        seen_before_final += 1;
+        last = Some(s.msg);
+    }
+    let last = last.expect("final counters");
+    // The final stats message is published after the writer finished: it is not in the log.
+    seen_before_final -= 1;
+    assert!(last.dropped >= 484, "{last:?}");
+    assert_eq!(
+        last.written + last.dropped,
+        500 + seen_before_final,
+        "every message the logger saw is written or counted as dropped: {last:?}"
+    );
+    let files = mcap_files(dir.path());
+    let report = check("full", &files[0]);
+    let poses = report["by_topic"]["/vehicle/pose"].as_u64().unwrap_or(0);
+    assert_eq!(
+        report["statistics"]["message_count"].as_u64(),
+        Some(last.written + poses)
+    );
 }

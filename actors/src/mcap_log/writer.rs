@@ -14,6 +14,9 @@
 //! its JSON schema (`jsonschema`) and `json` message encoding; log and publish time are the
 //! wall time of the message's bus stamp.
 //!
+//! Unless disabled, each position also gives a `/vehicle/pose` message ([`super::foxglove`]);
+//! [`WriterCounters::written`] counts bus messages only, not these.
+//!
 //! Rotation: a new file once the bytes written reach `max_file_size_mb` (checked against what
 //! reached the OS, so a file can pass the limit by up to one compressed chunk) or once a message
 //! is stamped `max_file_duration_s` after the file's start.
@@ -35,6 +38,7 @@ use mcap::{McapError, WriteOptions};
 use parcelgcs_config::sections::{Compression, McapConfig};
 use tracing::{info, warn};
 
+use super::foxglove::{self, POSE_SCHEMA_NAME, POSE_TOPIC, PoseTracker};
 use super::naming;
 use super::pipe::{Sink, WriterCounters};
 use crate::bus::AnyMessage;
@@ -78,6 +82,8 @@ pub struct FileSettings {
     pub max_file_duration_ns: u64,
     pub chunk_bytes: u64,
     pub compression: Option<mcap::Compression>,
+    /// Also write `/vehicle/pose` (`foxglove.PoseInFrame`) from position and attitude.
+    pub derive_pose: bool,
 }
 
 impl FileSettings {
@@ -93,6 +99,7 @@ impl FileSettings {
                 Compression::Zstd => Some(mcap::Compression::Zstd),
                 Compression::None => None,
             },
+            derive_pose: true,
         }
     }
 
@@ -157,6 +164,7 @@ pub struct McapSink {
     /// (schema name, JSON schema) per topic, generated once per run.
     schemas: HashMap<&'static str, (&'static str, String)>,
     buf: Vec<u8>,
+    pose: PoseTracker,
 }
 
 impl std::fmt::Debug for McapSink {
@@ -190,6 +198,7 @@ impl McapSink {
             last_stamp: start_stamp,
             schemas: HashMap::new(),
             buf: Vec::with_capacity(512),
+            pose: PoseTracker::default(),
         };
         sink.open(start_stamp);
         sink
@@ -318,16 +327,21 @@ impl McapSink {
         })
     }
 
-    /// Writes one message whose JSON is in `self.buf`.
-    fn write(&mut self, msg: &AnyMessage, wall_ns: u64) -> Result<(), McapError> {
-        let topic = msg.topic();
+    /// Writes the JSON in `self.buf` on `topic`, creating its channel (with the schema that
+    /// `schema` gives) on the topic's first message in this file.
+    fn write_buf(
+        &mut self,
+        topic: &'static str,
+        schema: impl FnOnce() -> (&'static str, String),
+        wall_ns: u64,
+    ) -> Result<(), McapError> {
         let Some(file) = self.file.as_mut() else {
             return Ok(());
         };
         let channel = match file.channels.get_mut(topic) {
             Some(c) => c,
             None => {
-                let (name, schema) = self.schemas.entry(topic).or_insert_with(|| msg.schema());
+                let (name, schema) = self.schemas.entry(topic).or_insert_with(schema);
                 let schema_id = file
                     .writer
                     .add_schema(name, "jsonschema", schema.as_bytes())?;
@@ -348,6 +362,25 @@ impl McapSink {
         channel.sequence = channel.sequence.wrapping_add(1);
         file.writer.write_to_known_channel(&header, &self.buf)?;
         file.dirty = true;
+        Ok(())
+    }
+
+    /// The derived pose of a position message, if poses are derived.
+    fn write_pose(&mut self, msg: &AnyMessage, wall_ns: u64) -> Result<(), McapError> {
+        match msg {
+            AnyMessage::Attitude(a) => self.pose.attitude(&a.msg),
+            AnyMessage::LocalPosition(p) if self.settings.derive_pose => {
+                self.buf.clear();
+                serde_json::to_writer(&mut self.buf, &self.pose.pose(&p.msg, wall_ns))
+                    .map_err(|e| McapError::Io(io::Error::other(e)))?;
+                self.write_buf(
+                    POSE_TOPIC,
+                    || (POSE_SCHEMA_NAME, foxglove::pose_schema()),
+                    wall_ns,
+                )?;
+            }
+            _ => {}
+        }
         Ok(())
     }
 }
@@ -372,7 +405,10 @@ impl Sink for McapSink {
             warn!(topic = msg.topic(), %error, "message could not be encoded as json");
             return;
         }
-        match self.write(&msg, wall_ns) {
+        let written = self
+            .write_buf(msg.topic(), || msg.schema(), wall_ns)
+            .and_then(|()| self.write_pose(&msg, wall_ns));
+        match written {
             Ok(()) => WriterCounters::add(&self.counters.written, 1),
             Err(e) => {
                 WriterCounters::add(&self.counters.write_dropped, 1);
