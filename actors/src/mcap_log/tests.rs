@@ -738,3 +738,29 @@ async fn a_writer_that_falls_behind_drops_and_counts_and_the_bus_never_waits() {
         Some(last.written + poses)
     );
 }
+
+#[tokio::test]
+async fn a_folder_that_cannot_be_created_fails_the_start_with_its_path() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let file = dir.path().join("a_file");
+    std::fs::write(&file, b"x").expect("write");
+    let bus = Bus::new(Clock::new(), BusCapacity::default());
+    let ctx = ActorCtx {
+        name: "mcap",
+        bus,
+        cancel: CancellationToken::new(),
+        restarts: 0,
+    };
+    let cfg = McapConfig {
+        dir: file.join("logs"),
+        ..McapConfig::default()
+    };
+    let err = run(ctx, cfg, "v".into())
+        .await
+        .expect_err("a file is in the way");
+    assert!(
+        err.to_string().contains("cannot create mcap folder"),
+        "{err}"
+    );
+    assert!(err.to_string().contains("a_file/logs"), "{err}");
+}

@@ -281,3 +281,58 @@ fn json_fields_flatten_to_scalar_paths() {
     ];
     assert_eq!(out, want);
 }
+
+#[tokio::test]
+async fn a_viewer_that_is_not_there_neither_blocks_nor_fails_the_recording() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    // A loopback port with nothing listening: bind port 0, note it, close it.
+    let port = std::net::TcpListener::bind("127.0.0.1:0")
+        .and_then(|l| l.local_addr())
+        .expect("a free loopback port")
+        .port();
+    let bus = Bus::new(Clock::new(), BusCapacity::default());
+    let cancel = CancellationToken::new();
+    let ctx = ActorCtx {
+        name: "rerun",
+        bus: bus.clone(),
+        cancel: cancel.clone(),
+        restarts: 0,
+    };
+    let cfg = RerunConfig {
+        connect_url: Some(format!("rerun+http://127.0.0.1:{port}/proxy")),
+        ..config(dir.path())
+    };
+    let mut stats = bus.subscribe::<LoggerStats>();
+    let logger = tokio::spawn(run(ctx, cfg, "v".into()));
+    for i in 0..20u32 {
+        bus.publish(StatusText {
+            severity: 6,
+            text: format!("line {i}"),
+        });
+    }
+    cancel.cancel();
+    // Returns once the final flush gives up on the viewer (FLUSH_TIMEOUT).
+    logger
+        .await
+        .expect("logger task")
+        .expect("an absent viewer is not a failure");
+    let mut last = None;
+    while let Some(s) = stats.try_recv() {
+        last = Some(s.msg);
+    }
+    let last = last.expect("counters");
+    assert_eq!(last.dropped, 0);
+    assert!(
+        last.errors >= 1,
+        "the failed flush to the viewer is counted: {last:?}"
+    );
+    let files = rrd_files(dir.path());
+    assert_eq!(files.len(), 1);
+    let (ok, text) = verify(&files[0]);
+    assert!(
+        ok && text.contains("1 file verified without error"),
+        "the file is complete: {text}"
+    );
+    let report = read_back(&files[0]);
+    assert_eq!(report["entities"]["/vehicle/status_text"]["rows"], 20);
+}
