@@ -41,17 +41,25 @@ pub const APPLICATION_ID: &str = "parcelgcs";
 /// How long the final flush waits for a live viewer before giving up on it.
 pub const FLUSH_TIMEOUT: std::time::Duration = std::time::Duration::from_secs(5);
 
-/// The recording's file: `<dir>/<vehicle>-<UTC date-time>.rrd`.
+/// The recording's file: `<dir>/<vehicle>-<UTC date-time>.rrd`, or with `-1`, `-2`, ... before
+/// the extension when a run of the same second left one already (a quick restart).
 pub fn rrd_path(
     cfg: &RerunConfig,
     vehicle_name: &str,
     run_start_wall_ns: u64,
 ) -> std::path::PathBuf {
-    cfg.dir.join(format!(
-        "{}-{}.rrd",
+    let stem = format!(
+        "{}-{}",
         naming::sanitize(vehicle_name),
         naming::utc_basic(run_start_wall_ns)
-    ))
+    );
+    let mut path = cfg.dir.join(format!("{stem}.rrd"));
+    let mut n = 1;
+    while path.exists() && n < 1000 {
+        path = cfg.dir.join(format!("{stem}-{n}.rrd"));
+        n += 1;
+    }
+    path
 }
 
 /// Runs the Rerun logger until `ctx.cancel`, then drains what is queued and finalizes the
@@ -73,14 +81,15 @@ pub fn run(
         tokio::fs::create_dir_all(&cfg.dir)
             .await
             .map_err(|e| format!("cannot create rerun folder {}: {e}", cfg.dir.display()))?;
-        let path = rrd_path(&cfg, &vehicle_name, clock.wall_ns(start_stamp));
         let counters = Arc::new(WriterCounters::default());
         // Creating the stream spawns Rerun's threads and creates the file: off the async path.
         let sink = {
             let counters = counters.clone();
             let url = cfg.connect_url.clone();
+            let cfg = cfg.clone();
             tokio::task::spawn_blocking(move || {
                 let start = clock.wall_ns(start_stamp);
+                let path = rrd_path(&cfg, &vehicle_name, start);
                 RerunSink::create(&path, url.as_deref(), &vehicle_name, start, clock, counters)
             })
             .await

@@ -336,3 +336,18 @@ async fn a_viewer_that_is_not_there_neither_blocks_nor_fails_the_recording() {
     let report = read_back(&files[0]);
     assert_eq!(report["entities"]["/vehicle/status_text"]["rows"], 20);
 }
+
+#[test]
+fn a_second_run_in_the_same_second_gets_its_own_rrd_file() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let cfg = config(dir.path());
+    // 2023-11-14T22:13:20Z.
+    let wall = 1_700_000_000_000_000_000;
+    let first = rrd_path(&cfg, "v", wall);
+    assert_eq!(first, dir.path().join("v-20231114T221320Z.rrd"));
+    std::fs::write(&first, b"").expect("write");
+    assert_eq!(
+        rrd_path(&cfg, "v", wall),
+        dir.path().join("v-20231114T221320Z-1.rrd")
+    );
+}
