@@ -16,12 +16,21 @@ pub enum LogFormat {
 pub fn init(format: LogFormat) -> BusLogLayer {
     let filter = EnvFilter::try_from_default_env().unwrap_or_else(|_| EnvFilter::new("info"));
     let bus_layer = BusLogLayer::new(tracing::Level::INFO);
-    let registry = tracing_subscriber::registry().with(filter).with(bus_layer.clone());
+    let registry = tracing_subscriber::registry()
+        .with(filter)
+        .with(bus_layer.clone());
     let stderr = std::io::stderr;
     match format {
-        LogFormat::Human => registry.with(tracing_subscriber::fmt::layer().with_writer(stderr)).init(),
+        LogFormat::Human => registry
+            .with(tracing_subscriber::fmt::layer().with_writer(stderr))
+            .init(),
         LogFormat::Json => registry
-            .with(tracing_subscriber::fmt::layer().json().flatten_event(true).with_writer(stderr))
+            .with(
+                tracing_subscriber::fmt::layer()
+                    .json()
+                    .flatten_event(true)
+                    .with_writer(stderr),
+            )
             .init(),
     }
     bus_layer

@@ -12,7 +12,11 @@ use std::process::ExitCode;
 use clap::{Parser, Subcommand};
 
 #[derive(Debug, Parser)]
-#[command(name = "parcelgcs", version, about = "Ground control for reconfigurable parcel drones")]
+#[command(
+    name = "parcelgcs",
+    version,
+    about = "Ground control for reconfigurable parcel drones"
+)]
 struct Cli {
     /// Log format on stderr: human-readable, or one JSON object per line.
     #[arg(long, value_enum, default_value_t = logging::LogFormat::Human, global = true)]
@@ -46,7 +50,9 @@ enum ConfigCommand {
 fn main() -> ExitCode {
     let cli = Cli::parse();
     match cli.command {
-        Command::Config { command: ConfigCommand::Check { file } } => config_check(&file),
+        Command::Config {
+            command: ConfigCommand::Check { file },
+        } => config_check(&file),
         Command::Plan(args) => match plan::run(&args) {
             Ok(()) => ExitCode::SUCCESS,
             Err(e) => {

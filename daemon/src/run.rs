@@ -26,7 +26,10 @@ async fn run_async(cfg: parcelgcs_config::Config, log_layer: BusLogLayer) -> any
     let clock = Clock::new();
     let bus = Bus::new(
         clock,
-        BusCapacity { per_topic: 1024, firehose: cfg.mcap.queue_depth.max(1024) },
+        BusCapacity {
+            per_topic: 1024,
+            firehose: cfg.mcap.queue_depth.max(1024),
+        },
     );
     log_layer.attach(bus.clone());
     let s = &cfg.supervisor;
@@ -43,10 +46,16 @@ async fn run_async(cfg: parcelgcs_config::Config, log_layer: BusLogLayer) -> any
     if let Some(v) = &cfg.vehicle {
         let (link, _handle) = VehicleLink::new(v.clone(), cfg.route.clone());
         let link = std::sync::Arc::new(link);
-        sup.spawn("vehicle", Stage::Link, Restart::Backoff, v.critical, move |ctx| {
-            let link = link.clone();
-            async move { link.run(ctx).await }
-        });
+        sup.spawn(
+            "vehicle",
+            Stage::Link,
+            Restart::Backoff,
+            v.critical,
+            move |ctx| {
+                let link = link.clone();
+                async move { link.run(ctx).await }
+            },
+        );
     }
     info!(vehicle = %cfg.daemon.vehicle_name, "parcelgcs running");
 
