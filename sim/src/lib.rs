@@ -14,6 +14,8 @@ pub mod fixtures;
 pub mod lockstep;
 pub mod math;
 pub mod params;
+#[cfg(feature = "sitl")]
+pub mod sitl;
 pub mod vehicle;
 pub mod wind;
 
