@@ -376,6 +376,11 @@ impl Vehicle {
         mean_interval < 500_000
     }
 
+    /// The last offboard setpoint received.
+    pub fn offboard_setpoint(&self) -> Option<OffboardSetpoint> {
+        self.offboard
+    }
+
     /// A new offboard setpoint (proof of life).
     pub fn set_offboard_setpoint(&mut self, sp: OffboardSetpoint) {
         self.offboard = Some(sp);
@@ -425,9 +430,15 @@ impl Vehicle {
         if mode == FlightMode::Offboard && !self.offboard_available() {
             return Err(CommandError::OffboardNotAvailable);
         }
+        if mode == FlightMode::Mission && self.mission.is_empty() {
+            return Err(CommandError::NoMission);
+        }
         if matches!(
             mode,
-            FlightMode::Takeoff | FlightMode::ReturnToLaunch | FlightMode::Land
+            FlightMode::Mission
+                | FlightMode::Takeoff
+                | FlightMode::ReturnToLaunch
+                | FlightMode::Land
         ) && !self.estimate().position_valid
         {
             return Err(CommandError::NoLocalPosition);

@@ -1,7 +1,7 @@
 //! Interop: pymavlink (from the project's venv) as the ground station against the SITL vehicle
 //! over UDP on 127.0.0.1 with an ephemeral port. The Python side
 //! (`tests/python/sitl_gcs.py`) drives and checks the whole sequence; this test serves the
-//! vehicle at 10× real time and requires the script to finish with every step passed.
+//! vehicle at 5× real time and requires the script to finish with every step passed.
 
 #![cfg(feature = "sitl")]
 #![allow(clippy::expect_used, clippy::unwrap_used)]
@@ -28,7 +28,7 @@ async fn pymavlink_arms_flies_offboard_uploads_a_mission_and_reads_parameters() 
             &drone,
             SitlConfig::default(),
             ServeOptions {
-                speed: 10.0,
+                speed: 5.0,
                 ..ServeOptions::default()
             },
             move |a| {

@@ -9,6 +9,8 @@
 
 pub mod logic;
 pub mod runner;
+#[cfg(test)]
+mod tests;
 
 pub use logic::{SitlConfig, SitlVehicle, VisionSource};
 pub use runner::{ServeOptions, SitlError, serve};

@@ -129,7 +129,7 @@ last_sp = [0.0]
 
 def stream():
     now = time.monotonic()
-    # 100 Hz wall: the vehicle runs 10x faster, so this is 10 Hz of simulated time, well
+    # 100 Hz wall: the vehicle runs 5x faster, so this is 20 Hz of simulated time, well
     # above PX4's 2 Hz proof-of-life threshold.
     if now - last_sp[0] > 0.01:
         mav.set_position_target_local_ned_send(

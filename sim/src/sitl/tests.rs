@@ -1,0 +1,349 @@
+//! Sans-IO tests of the SITL logic: messages in, messages out, simulated time as a parameter.
+
+use super::logic::{SitlConfig, SitlVehicle, VisionSource};
+use crate::fixtures::quad_x;
+use crate::vehicle::FlightMode;
+use parcelgcs_protocols::mav::common::*;
+
+const GCS: (u8, u8) = (255, 190);
+
+fn vehicle() -> SitlVehicle {
+    SitlVehicle::new(&quad_x(), SitlConfig::default()).unwrap()
+}
+
+fn send(v: &mut SitlVehicle, m: MavMessage) -> Vec<MavMessage> {
+    v.handle(GCS.0, GCS.1, &m)
+}
+
+fn command(v: &mut SitlVehicle, cmd: MavCmd, p: [f32; 7]) -> MavResult {
+    let out = send(
+        v,
+        MavMessage::COMMAND_LONG(COMMAND_LONG_DATA {
+            param1: p[0],
+            param2: p[1],
+            param3: p[2],
+            param4: p[3],
+            param5: p[4],
+            param6: p[5],
+            param7: p[6],
+            command: cmd,
+            target_system: 1,
+            target_component: 1,
+            confirmation: 0,
+        }),
+    );
+    out.iter()
+        .find_map(|m| match m {
+            MavMessage::COMMAND_ACK(a) if a.command == cmd => Some(a.result),
+            _ => None,
+        })
+        .expect("every COMMAND_LONG is acknowledged")
+}
+
+fn target(mask: u16, x: f32, vx: f32) -> MavMessage {
+    MavMessage::SET_POSITION_TARGET_LOCAL_NED(SET_POSITION_TARGET_LOCAL_NED_DATA {
+        x,
+        y: 0.0,
+        z: -2.0,
+        vx,
+        vy: 0.0,
+        vz: 0.0,
+        type_mask: PositionTargetTypemask::from_bits_truncate(mask),
+        target_system: 1,
+        target_component: 1,
+        coordinate_frame: MavFrame::MAV_FRAME_LOCAL_NED,
+        ..Default::default()
+    })
+}
+
+#[test]
+fn the_heartbeat_carries_px4s_custom_mode_and_armed_flag() {
+    let mut v = vehicle();
+    let out = v.advance(0.01);
+    let hb = out
+        .iter()
+        .find_map(|m| match m {
+            MavMessage::HEARTBEAT(h) => Some(h.clone()),
+            _ => None,
+        })
+        .unwrap();
+    assert_eq!(hb.autopilot, MavAutopilot::MAV_AUTOPILOT_PX4);
+    assert_eq!(hb.mavtype, MavType::MAV_TYPE_QUADROTOR);
+    // AUTO.LOITER: main mode 4 in bits 16..24, sub mode 3 in bits 24..32.
+    assert_eq!(hb.custom_mode, 0x0304_0000);
+    assert!(
+        hb.base_mode
+            .contains(MavModeFlag::MAV_MODE_FLAG_CUSTOM_MODE_ENABLED)
+    );
+    assert!(
+        !hb.base_mode
+            .contains(MavModeFlag::MAV_MODE_FLAG_SAFETY_ARMED)
+    );
+    assert_eq!(hb.system_status, MavState::MAV_STATE_STANDBY);
+}
+
+#[test]
+fn arming_before_a_local_position_is_temporarily_rejected_with_a_reason() {
+    let mut v = vehicle();
+    let out = send(
+        &mut v,
+        MavMessage::COMMAND_LONG(COMMAND_LONG_DATA {
+            param1: 1.0,
+            command: MavCmd::MAV_CMD_COMPONENT_ARM_DISARM,
+            target_system: 1,
+            target_component: 1,
+            ..Default::default()
+        }),
+    );
+    assert!(out.iter().any(|m| matches!(m, MavMessage::STATUSTEXT(_))));
+    assert!(out.iter().any(|m| matches!(m,
+        MavMessage::COMMAND_ACK(a) if a.result == MavResult::MAV_RESULT_TEMPORARILY_REJECTED)));
+    v.advance(1.0);
+    assert_eq!(
+        command(
+            &mut v,
+            MavCmd::MAV_CMD_COMPONENT_ARM_DISARM,
+            [1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0]
+        ),
+        MavResult::MAV_RESULT_ACCEPTED
+    );
+    assert!(v.sim().status().armed);
+}
+
+#[test]
+fn do_set_mode_maps_px4_main_and_sub_modes() {
+    let mut v = vehicle();
+    v.advance(1.0);
+    // AUTO.LAND (4, 6) and back to POSCTL (3, 0), which holds.
+    assert_eq!(
+        command(
+            &mut v,
+            MavCmd::MAV_CMD_DO_SET_MODE,
+            [1.0, 4.0, 6.0, 0.0, 0.0, 0.0, 0.0]
+        ),
+        MavResult::MAV_RESULT_ACCEPTED
+    );
+    assert_eq!(v.sim().status().mode, FlightMode::Land);
+    assert_eq!(
+        command(
+            &mut v,
+            MavCmd::MAV_CMD_DO_SET_MODE,
+            [1.0, 3.0, 0.0, 0.0, 0.0, 0.0, 0.0]
+        ),
+        MavResult::MAV_RESULT_ACCEPTED
+    );
+    assert_eq!(v.sim().status().mode, FlightMode::Hold);
+    // ACRO (5) is not flown here.
+    assert_eq!(
+        command(
+            &mut v,
+            MavCmd::MAV_CMD_DO_SET_MODE,
+            [1.0, 5.0, 0.0, 0.0, 0.0, 0.0, 0.0]
+        ),
+        MavResult::MAV_RESULT_UNSUPPORTED
+    );
+    // AUTO.MISSION without a mission is refused.
+    assert_eq!(
+        command(
+            &mut v,
+            MavCmd::MAV_CMD_DO_SET_MODE,
+            [1.0, 4.0, 4.0, 0.0, 0.0, 0.0, 0.0]
+        ),
+        MavResult::MAV_RESULT_TEMPORARILY_REJECTED
+    );
+}
+
+#[test]
+fn offboard_needs_a_stream_faster_than_two_hertz() {
+    let mut v = vehicle();
+    v.advance(1.0);
+    let offboard = [1.0, 6.0, 0.0, 0.0, 0.0, 0.0, 0.0];
+    // One setpoint per second: 1 Hz is not proof of life.
+    for _ in 0..3 {
+        send(&mut v, target(0b1101_1111_1000, 0.0, 0.0));
+        v.advance(1.0);
+    }
+    assert_eq!(
+        command(&mut v, MavCmd::MAV_CMD_DO_SET_MODE, offboard),
+        MavResult::MAV_RESULT_TEMPORARILY_REJECTED
+    );
+    for _ in 0..5 {
+        send(&mut v, target(0b1101_1111_1000, 0.0, 0.0));
+        v.advance(0.1);
+    }
+    assert_eq!(
+        command(&mut v, MavCmd::MAV_CMD_DO_SET_MODE, offboard),
+        MavResult::MAV_RESULT_ACCEPTED
+    );
+}
+
+#[test]
+fn type_mask_groups_select_position_velocity_or_neither() {
+    use crate::vehicle::OffboardSetpoint;
+    let mut v = vehicle();
+    v.advance(0.1);
+    let last = |v: &SitlVehicle| v.sim().vehicle().offboard_setpoint();
+    // Position only (velocity, acceleration, yaw rate ignored).
+    send(&mut v, target(0b1101_1111_1000, 3.0, 9.0));
+    let Some(OffboardSetpoint::Trajectory(t)) = last(&v) else {
+        panic!("no setpoint")
+    };
+    assert_eq!(t.position_ned_m.x, 3.0);
+    assert!(
+        t.velocity_ned_m_s.x.is_nan(),
+        "ignored velocity must be unset"
+    );
+    // Velocity only.
+    send(&mut v, target(0b1101_1100_0111, 3.0, 9.0));
+    let Some(OffboardSetpoint::Trajectory(t)) = last(&v) else {
+        panic!("no setpoint")
+    };
+    assert!(t.position_ned_m.x.is_nan());
+    assert_eq!(t.velocity_ned_m_s.x, 9.0);
+    // One ignored bit in a triple drops the whole triple, as PX4 does: x ignored → no position.
+    send(&mut v, target(0b1101_1111_1001, 3.0, 9.0));
+    // Everything ignored is not a setpoint: the previous one (velocity) stays.
+    let Some(OffboardSetpoint::Trajectory(t)) = last(&v) else {
+        panic!("no setpoint")
+    };
+    assert_eq!(t.velocity_ned_m_s.x, 9.0);
+}
+
+#[test]
+fn int32_parameters_travel_bytewise_and_wrong_types_are_refused() {
+    let mut v = vehicle();
+    let set = |name: &str, value: f32, kind: MavParamType| {
+        MavMessage::PARAM_SET(PARAM_SET_DATA {
+            param_value: value,
+            target_system: 1,
+            target_component: 1,
+            param_id: name.into(),
+            param_type: kind,
+        })
+    };
+    let four = f32::from_ne_bytes(4i32.to_ne_bytes());
+    let out = send(
+        &mut v,
+        set("COM_OBL_RC_ACT", four, MavParamType::MAV_PARAM_TYPE_INT32),
+    );
+    let MavMessage::PARAM_VALUE(pv) = &out[0] else {
+        panic!("expected PARAM_VALUE, got {out:?}")
+    };
+    assert_eq!(i32::from_ne_bytes(pv.param_value.to_ne_bytes()), 4);
+    assert_eq!(pv.param_type, MavParamType::MAV_PARAM_TYPE_INT32);
+    assert_eq!(v.sim().params().int("COM_OBL_RC_ACT"), 4);
+    let out = send(
+        &mut v,
+        set("COM_OBL_RC_ACT", 3.0, MavParamType::MAV_PARAM_TYPE_REAL32),
+    );
+    assert!(
+        matches!(out[0], MavMessage::STATUSTEXT(_)),
+        "type mismatch must be refused"
+    );
+    assert_eq!(v.sim().params().int("COM_OBL_RC_ACT"), 4);
+}
+
+#[test]
+fn timesync_requests_are_answered_with_the_vehicle_clock() {
+    let mut v = vehicle();
+    v.advance(0.5);
+    let out = send(
+        &mut v,
+        MavMessage::TIMESYNC(TIMESYNC_DATA {
+            tc1: 0,
+            ts1: 123_456,
+            target_system: 1,
+            target_component: 1,
+        }),
+    );
+    let MavMessage::TIMESYNC(t) = &out[0] else {
+        panic!("no answer")
+    };
+    assert_eq!(t.ts1, 123_456);
+    assert_eq!(t.tc1, 500_000_000, "tc1 is the vehicle's boot time in ns");
+}
+
+#[test]
+fn external_odometry_before_timesync_converges_is_stamped_on_arrival() {
+    let config = SitlConfig {
+        vision: VisionSource::External,
+        ..SitlConfig::default()
+    };
+    let mut v = SitlVehicle::new(&quad_x(), config).unwrap();
+    v.advance(0.2);
+    assert!(!v.sim().estimate().position_valid);
+    for k in 0..30u64 {
+        // The sender's clock is wildly off (1e12 µs): without a converged TIMESYNC PX4 uses the
+        // arrival time, so the samples are still fused.
+        send(
+            &mut v,
+            MavMessage::ODOMETRY(ODOMETRY_DATA {
+                time_usec: 1_000_000_000_000 + k * 20_000,
+                x: 1.0,
+                y: 2.0,
+                z: -0.078,
+                q: [1.0, 0.0, 0.0, 0.0],
+                ..Default::default()
+            }),
+        );
+        v.advance(0.02);
+    }
+    let e = v.sim().estimate();
+    assert!(e.position_valid);
+    assert!((e.position_ned_m.x - 1.0).abs() < 0.05 && (e.position_ned_m.y - 2.0).abs() < 0.05);
+}
+
+#[test]
+fn a_mission_upload_is_requested_item_by_item_and_acknowledged() {
+    let mut v = vehicle();
+    let out = send(
+        &mut v,
+        MavMessage::MISSION_COUNT(MISSION_COUNT_DATA {
+            count: 2,
+            target_system: 1,
+            target_component: 1,
+            ..Default::default()
+        }),
+    );
+    assert!(matches!(&out[0], MavMessage::MISSION_REQUEST_INT(r) if r.seq == 0));
+    let item = |seq: u16, cmd: MavCmd| {
+        MavMessage::MISSION_ITEM_INT(MISSION_ITEM_INT_DATA {
+            seq,
+            command: cmd,
+            frame: MavFrame::MAV_FRAME_LOCAL_NED,
+            x: 10_000,
+            y: 0,
+            z: -2.0,
+            target_system: 1,
+            target_component: 1,
+            ..Default::default()
+        })
+    };
+    // Out of order: the vehicle asks for item 0 again.
+    let out = send(&mut v, item(1, MavCmd::MAV_CMD_NAV_WAYPOINT));
+    assert!(matches!(&out[0], MavMessage::MISSION_REQUEST_INT(r) if r.seq == 0));
+    let out = send(&mut v, item(0, MavCmd::MAV_CMD_NAV_WAYPOINT));
+    assert!(matches!(&out[0], MavMessage::MISSION_REQUEST_INT(r) if r.seq == 1));
+    let out = send(&mut v, item(1, MavCmd::MAV_CMD_NAV_LAND));
+    assert!(matches!(&out[0],
+        MavMessage::MISSION_ACK(a) if a.mavtype == MavMissionResult::MAV_MISSION_ACCEPTED));
+    assert_eq!(v.sim().vehicle().mission().len(), 2);
+    // An unsupported command refuses the whole upload.
+    send(
+        &mut v,
+        MavMessage::MISSION_COUNT(MISSION_COUNT_DATA {
+            count: 1,
+            target_system: 1,
+            target_component: 1,
+            ..Default::default()
+        }),
+    );
+    let out = send(&mut v, item(0, MavCmd::MAV_CMD_DO_SET_SERVO));
+    assert!(matches!(&out[0],
+        MavMessage::MISSION_ACK(a) if a.mavtype == MavMissionResult::MAV_MISSION_UNSUPPORTED));
+    assert_eq!(
+        v.sim().vehicle().mission().len(),
+        2,
+        "a refused upload keeps the old mission"
+    );
+}
