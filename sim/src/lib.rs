@@ -16,6 +16,7 @@ pub mod math;
 pub mod params;
 #[cfg(feature = "sitl")]
 pub mod sitl;
+pub mod tune;
 pub mod vehicle;
 pub mod wind;
 
