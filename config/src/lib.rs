@@ -34,9 +34,9 @@ pub use address::{AddressError, MavAddress, Protocol, Resource};
 pub use check::Claim;
 pub use error::{ConfigError, ConfigErrors, Violation};
 pub use sections::{
-    BatteryAction, BatteryConfig, BatteryModuleConfig, CanAddress, CanAddressError, Compression,
-    DaemonConfig, McapConfig, RerunConfig, RouteConfig, SigningConfig, SigningKeyError,
-    SupervisorConfig, VehicleConfig,
+    BatteryAction, BatteryConfig, BatteryModuleConfig, BodySelector, CanAddress, CanAddressError,
+    Compression, DaemonConfig, McapConfig, MocapConfig, MocapMode, OdometryFrame, RerunConfig,
+    RouteConfig, SigningConfig, SigningKeyError, Stamping, SupervisorConfig, UpAxis, VehicleConfig,
 };
 
 use check::Scope;
@@ -64,6 +64,9 @@ pub struct Config {
     /// `[battery]`: no battery actor when absent.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub battery: Option<BatteryConfig>,
+    /// `[mocap]`: no mocap actor when absent.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub mocap: Option<MocapConfig>,
 }
 
 /// Values put in for required keys that are missing, only so that the rest of their section
@@ -142,6 +145,9 @@ impl Config {
         if let Some(battery) = &self.battery {
             battery.validate(&mut Scope::new("battery", &mut out));
         }
+        if let Some(mocap) = &self.mocap {
+            mocap.validate(&mut Scope::new("mocap", &mut out));
+        }
         self.validate_claims(&mut out);
         out
     }
@@ -193,6 +199,13 @@ impl Config {
             claims.extend(battery.can.resources().into_iter().map(|resource| Claim {
                 key: "battery.can".to_owned(),
                 value: battery.can.to_string(),
+                resource,
+            }));
+        }
+        if let Some(mocap) = &self.mocap {
+            claims.extend(mocap.resources().into_iter().map(|resource| Claim {
+                key: "mocap.data_port".to_owned(),
+                value: mocap.data_port.to_string(),
                 resource,
             }));
         }

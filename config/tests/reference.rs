@@ -14,7 +14,8 @@ use std::path::PathBuf;
 
 use parcelgcs_config::{
     BatteryAction, BatteryConfig, BatteryModuleConfig, Compression, Config, DaemonConfig,
-    McapConfig, RerunConfig, RouteConfig, SigningConfig, SupervisorConfig, VehicleConfig, parse,
+    McapConfig, MocapConfig, MocapMode, OdometryFrame, RerunConfig, RouteConfig, SigningConfig,
+    Stamping, SupervisorConfig, UpAxis, VehicleConfig, parse,
 };
 use toml::Value;
 
@@ -108,6 +109,26 @@ fn fully_populated() -> Config {
                 },
             ],
         }),
+        mocap: Some(MocapConfig {
+            rigid_body: "parcel7".into(),
+            server: "192.0.2.10".into(),
+            command_port: 1610,
+            mode: MocapMode::Unicast,
+            multicast_group: "239.255.42.100".into(),
+            local_address: "192.0.2.20".into(),
+            data_port: 1611,
+            up_axis: UpAxis::Z,
+            transit_ms: 1.5,
+            dropout_ms: 100,
+            keepalive_ms: 500,
+            send_odometry: false,
+            stamping: Stamping::Arrival,
+            odometry_frame: OdometryFrame::Ned,
+            position_stddev_m: Some(0.01),
+            min_position_stddev_m: 0.002,
+            orientation_stddev_rad: 0.1,
+            set_ekf2_params: true,
+        }),
     }
 }
 
@@ -126,6 +147,8 @@ can = \"socketcan:can0\"
 node_id = 10
 motor = 1
 belt = 1
+[mocap]
+rigid_body = \"parcel\"
 ";
 
 fn to_value(config: &Config) -> Value {

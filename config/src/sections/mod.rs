@@ -9,6 +9,7 @@
 pub mod battery;
 pub mod daemon;
 pub mod mcap;
+pub mod mocap;
 pub mod rerun;
 pub mod route;
 pub mod supervisor;
@@ -17,6 +18,7 @@ pub mod vehicle;
 pub use battery::{BatteryAction, BatteryConfig, BatteryModuleConfig, CanAddress, CanAddressError};
 pub use daemon::DaemonConfig;
 pub use mcap::{Compression, McapConfig};
+pub use mocap::{BodySelector, MocapConfig, MocapMode, OdometryFrame, Stamping, UpAxis};
 pub use rerun::RerunConfig;
 pub use route::RouteConfig;
 pub use supervisor::SupervisorConfig;
