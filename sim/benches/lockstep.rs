@@ -30,25 +30,42 @@ fn hovering_box8(wind: bool) -> Sim {
     sim
 }
 
+/// This thread's CPU time, seconds (Linux `/proc/thread-self/schedstat`, first field: ns spent on
+/// a CPU, current to within a scheduler tick). Unlike wall time it does not count the time other
+/// processes held the core, so on a shared machine it is the honest measure of one core's
+/// throughput.
+fn thread_cpu_s() -> Option<f64> {
+    let s = std::fs::read_to_string("/proc/thread-self/schedstat").ok()?;
+    let ns: f64 = s.split_whitespace().next()?.parse().ok()?;
+    Some(ns * 1e-9)
+}
+
 fn report(name: &str, mut f: impl FnMut()) {
-    // A plain table next to criterion's statistics: the best of 15 runs of 2 simulated seconds
-    // each. On a shared machine the best run is the one least disturbed by other processes.
+    // A plain table next to criterion's statistics. Wall time: the best of 15 runs of 2 simulated
+    // seconds (the run least disturbed by other processes). CPU time: over 200 simulated seconds,
+    // long enough for the scheduler-tick granularity of the counter not to matter.
     let iters = (2.0 / SIM_SECONDS_PER_ITER) as u32;
     let mut best = f64::INFINITY;
-    let mut total = 0.0;
     for _ in 0..15 {
         let t0 = Instant::now();
         for _ in 0..iters {
             f();
         }
-        let wall = t0.elapsed().as_secs_f64();
-        best = best.min(wall);
-        total += wall;
+        best = best.min(t0.elapsed().as_secs_f64());
     }
+    let cpu = thread_cpu_s().and_then(|c0| {
+        for _ in 0..(200.0 / SIM_SECONDS_PER_ITER) as u32 {
+            f();
+        }
+        thread_cpu_s().map(|c1| c1 - c0)
+    });
+    let cpu = match cpu {
+        Some(c) if c > 0.0 => format!("{:>6.0}x per CPU-second", 200.0 / c),
+        _ => "CPU time unavailable".to_string(),
+    };
     println!(
-        "{name:<36} best {:>6.0}x real time, mean {:>6.0}x (15 runs of 2 s simulated)",
-        2.0 / best,
-        30.0 / total
+        "{name:<36} best {:>6.0}x real time (wall), {cpu}",
+        2.0 / best
     );
 }
 
