@@ -15,12 +15,22 @@ from pymavlink import mavutil  # noqa: E402
 role = sys.argv[1]
 limit_s = float(sys.argv[2]) if len(sys.argv) > 2 else 30.0
 ignore_first_commands = int(sys.argv[3]) if len(sys.argv) > 3 else 1
+# Optional: a serial device (one end of a pty pair) instead of UDP.
+device = sys.argv[4] if len(sys.argv) > 4 else None
 
 sysid, compid = (1, 1) if role == "vehicle" else (250, 190)
-conn = mavutil.mavlink_connection(
-    "udpin:127.0.0.1:0", source_system=sysid, source_component=compid, dialect="common"
-)
-print(json.dumps({"port": conn.port.getsockname()[1]}), flush=True)
+if device:
+    conn = mavutil.mavlink_connection(
+        device, baud=57600, source_system=sysid, source_component=compid, dialect="common"
+    )
+    print(json.dumps({"port": 0, "device": device}), flush=True)
+    fd = conn.port.fileno()
+else:
+    conn = mavutil.mavlink_connection(
+        "udpin:127.0.0.1:0", source_system=sysid, source_component=compid, dialect="common"
+    )
+    print(json.dumps({"port": conn.port.getsockname()[1]}), flush=True)
+    fd = conn.port
 
 
 def event(name, **kw):
@@ -35,11 +45,12 @@ our_ts1 = None
 seen = set()
 commands = 0
 while time.time() < end:
-    r, _, _ = select.select([conn.port, sys.stdin], [], [], 0.05)
+    r, _, _ = select.select([fd, sys.stdin], [], [], 0.05)
     if sys.stdin in r and not sys.stdin.readline():
         break
     now = time.time()
-    if (getattr(conn, "clients", None) or conn.last_address) and now >= next_beat:
+    peer_known = device or getattr(conn, "clients", None) or getattr(conn, "last_address", None)
+    if peer_known and now >= next_beat:
         next_beat = now + 0.1
         if role == "vehicle":
             m.heartbeat_send(2, 12, 0x81 | 0x01, 0x00030000, 4)  # quad, PX4, POSCTL, active

@@ -34,7 +34,9 @@ async fn peer_port(peer: &mut Peer) -> u16 {
 }
 
 async fn within<T>(f: impl std::future::Future<Output = T>) -> T {
-    tokio::time::timeout(EVENT_TIMEOUT, f).await.expect("event did not come in time")
+    tokio::time::timeout(EVENT_TIMEOUT, f)
+        .await
+        .expect("event did not come in time")
 }
 
 #[tokio::test]
@@ -56,7 +58,11 @@ async fn heartbeats_flow_both_ways_timesync_is_answered_and_a_command_is_retried
     assert!(answered["tc1"].as_i64().unwrap() > 0);
     // And our own exchange, answered by pymavlink, gives an estimate with a short round trip.
     let est = within(sync.recv()).await.unwrap();
-    assert!(est.msg.rtt_ns < 10_000_000, "loopback round trip under 10 ms: {}", est.msg.rtt_ns);
+    assert!(
+        est.msg.rtt_ns < 10_000_000,
+        "loopback round trip under 10 ms: {}",
+        est.msg.rtt_ns
+    );
 
     let outcome: CommandOutcome = handle
         .command(CommandRequest {
@@ -67,12 +73,20 @@ async fn heartbeats_flow_both_ways_timesync_is_answered_and_a_command_is_retried
         .await
         .unwrap();
     assert_eq!(outcome.result, "accepted");
-    assert_eq!(outcome.attempts, 2, "the first COMMAND_LONG was ignored, the retry ACKed");
+    assert_eq!(
+        outcome.attempts, 2,
+        "the first COMMAND_LONG was ignored, the retry ACKed"
+    );
     assert_eq!(px4.wait_event("command_ignored").await["confirmation"], 0);
     assert_eq!(px4.wait_event("command_acked").await["confirmation"], 1);
 
     px4.finish().await;
-    assert!(sup.shutdown(Duration::from_secs(2)).await.stragglers.is_empty());
+    assert!(
+        sup.shutdown(Duration::from_secs(2))
+            .await
+            .stragglers
+            .is_empty()
+    );
 }
 
 #[tokio::test]
@@ -129,9 +143,75 @@ async fn a_gcs_route_shares_the_link_both_ways_and_its_deny_list_holds() {
             }
         }
     }
-    assert_eq!(param_requests, 0, "the route's deny list filters message 21");
+    assert_eq!(
+        param_requests, 0,
+        "the route's deny list filters message 21"
+    );
 
     px4.finish().await;
     qgc.finish().await;
+    sup.shutdown(Duration::from_secs(2)).await;
+}
+
+/// A pty pair made by socat, standing in for a telemetry radio's USB serial port.
+struct PtyPair {
+    child: std::process::Child,
+    a: String,
+    b: String,
+}
+
+impl PtyPair {
+    fn new(dir: &std::path::Path) -> Self {
+        let (a, b) = (dir.join("pty-a"), dir.join("pty-b"));
+        let child = std::process::Command::new("socat")
+            .arg(format!("pty,raw,echo=0,link={}", a.display()))
+            .arg(format!("pty,raw,echo=0,link={}", b.display()))
+            .spawn()
+            .expect("socat (tests/run-all.sh installs it)");
+        // socat creates the links once both ptys exist: wait for that event.
+        let t0 = std::time::Instant::now();
+        while !(a.exists() && b.exists()) {
+            assert!(t0.elapsed() < EVENT_TIMEOUT, "socat made no pty pair");
+            std::thread::yield_now();
+        }
+        Self { child, a: a.display().to_string(), b: b.display().to_string() }
+    }
+}
+
+impl Drop for PtyPair {
+    fn drop(&mut self) {
+        let _ = self.child.kill();
+        let _ = self.child.wait();
+    }
+}
+
+#[tokio::test]
+async fn the_link_runs_over_a_serial_port_too() {
+    let dir = tempfile::tempdir().unwrap();
+    let pty = PtyPair::new(dir.path());
+    let mut px4 = Peer::start("fake_px4.py", &["vehicle", "60", "0", &pty.a]);
+    px4.next().await;
+    let bus = Bus::new(Clock::new(), BusCapacity::default());
+    let cfg = VehicleConfig::new(MavAddress::Serial { path: pty.b.clone(), baud: 57600 });
+    let (link, handle) = VehicleLink::new(cfg, Vec::new());
+    let link = Arc::new(link);
+    let mut links = bus.subscribe::<LinkEvent>();
+    let mut sup = Supervisor::new(bus.clone(), Backoff::default());
+    sup.spawn("vehicle", Stage::Link, Restart::Backoff, true, move |ctx| {
+        let link = link.clone();
+        async move { link.run(ctx).await }
+    });
+    assert!(within(links.recv()).await.unwrap().msg.up, "heartbeat over the pty");
+    px4.wait_event("gcs_heartbeat").await;
+    let outcome = handle
+        .command(CommandRequest {
+            command: MavCmd::MAV_CMD_COMPONENT_ARM_DISARM,
+            params: [1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0],
+            requested_by: "test".into(),
+        })
+        .await
+        .unwrap();
+    assert_eq!((outcome.result.as_str(), outcome.attempts), ("accepted", 1));
+    px4.finish().await;
     sup.shutdown(Duration::from_secs(2)).await;
 }
