@@ -51,6 +51,12 @@ plain_schema!(
     LinkStats,
     SupervisorEvent,
     LoggerStats,
+    BatteryModule,
+    SafetyEvent,
+    CanLinkStats,
+    MocapPrediction,
+    MocapStatus,
+    MocapDropout,
 );
 
 /// The vehicle's heartbeat came or went.
@@ -340,4 +346,215 @@ pub struct LoggerStats {
     pub bytes: u64,
     pub files: u32,
     pub errors: u64,
+}
+
+/// One propulsion module's battery as the battery actor last knew it (published on every report
+/// and on every change of its discharged or lost state).
+#[derive(Debug, Clone, PartialEq, Serialize, JsonSchema)]
+pub struct BatteryModule {
+    /// Motor number in the plan, 1-based.
+    pub motor: u32,
+    /// The belt of its opposite pair.
+    pub belt: u32,
+    /// The power board's DroneCAN node id.
+    pub node_id: u8,
+    /// Where the last reading came from: "dronecan" or "mavlink"; "none" before any.
+    pub source: String,
+    /// Pack voltage under load, volts (NaN: unknown).
+    pub voltage_v: f32,
+    /// Pack voltage over the cells in series (NaN: unknown).
+    pub cell_voltage_v: f32,
+    /// Current drawn, amperes (NaN: unknown).
+    pub current_a: f32,
+    /// Pack temperature, degrees Celsius (NaN: unknown).
+    pub temperature_c: f32,
+    pub state_of_charge_pct: Option<u8>,
+    /// Points of charge used since the first report.
+    pub used_pct: Option<f32>,
+    /// BatteryInfo status flags (DSDL bits).
+    pub status_flags: u16,
+    /// NodeStatus health of the board: "ok", "warning", "error", "critical"; None before one.
+    pub health: Option<String>,
+    pub discharged: bool,
+    /// Why it is discharged ("cell 3.41 V < 3.50 V for 2000 ms", "flags bad_battery", ...).
+    pub discharged_reason: Option<String>,
+    pub lost: bool,
+    /// When the last report came, daemon monotonic ns; None if never heard.
+    pub last_seen_ns: Option<u64>,
+}
+
+/// A decision of a safety actor, latched: each cause is published once, with the numbers that
+/// caused it.
+#[derive(Debug, Clone, PartialEq, Serialize, JsonSchema)]
+pub struct SafetyEvent {
+    /// The deciding actor: "battery".
+    pub source: String,
+    /// "discharged", "lost", "imbalance", "command_failed".
+    pub kind: String,
+    /// What the cause asks for: "none", "warn", "return", "land".
+    pub action: String,
+    /// The command sent to the vehicle because of it ("return", "land"); None when a stronger
+    /// one was already sent or the cause asks for none.
+    pub commanded: Option<String>,
+    pub message: String,
+    pub discharged: u32,
+    pub lost: u32,
+    pub modules_total: u32,
+    /// The modules whose numbers caused it.
+    pub modules: Vec<BatteryModule>,
+}
+
+/// Counters of a CAN link (frames, transfers, faults, reopenings), published once a second.
+#[derive(Debug, Clone, PartialEq, Serialize, JsonSchema)]
+pub struct CanLinkStats {
+    /// The CAN address as configured (`slcan:/dev/ttyACM0:115200`).
+    pub link: String,
+    pub open: bool,
+    pub frames: u64,
+    pub transfers: u64,
+    /// Reassembly faults (toggle, CRC, missed start, timeouts, ...).
+    pub transfer_errors: u64,
+    /// Malformed SLCAN or candump lines.
+    pub line_errors: u64,
+    /// BatteryInfo / NodeStatus payloads that did not decode.
+    pub decode_errors: u64,
+    /// Reports from node ids that no `[[battery.module]]` names.
+    pub unknown_nodes: u64,
+    pub reopens: u32,
+}
+
+/// One rigid body pose from motion capture, in the arena's NED frame (x forward, y right, z down
+/// in metres), at its estimated capture time. Logged as Foxglove's `foxglove.PoseInFrame`.
+#[derive(Debug, Clone, PartialEq, Serialize, JsonSchema)]
+pub struct MocapPose {
+    /// The rigid body's name in Motive (or `id:N` when MODELDEF did not name it).
+    pub body: String,
+    pub body_id: i32,
+    pub frame_number: i32,
+    /// Estimated camera mid-exposure time, daemon monotonic ns.
+    pub capture_ns: u64,
+    /// Arrival minus capture, ns: what the stamp was moved back by.
+    pub latency_ns: u64,
+    pub position_ned_m: [f64; 3],
+    /// Orientation of the body's FRD axes in the arena's NED frame, `[x, y, z, w]`.
+    pub orientation_xyzw: [f64; 4],
+    /// Motive's mean marker error, metres.
+    pub mean_error_m: f64,
+}
+
+/// The Foxglove frame id of mocap poses.
+pub const MOCAP_FRAME_ID: &str = "mocap_ned";
+
+impl LogJson for MocapPose {
+    /// Foxglove's `foxglove.PoseInFrame`: timestamp, frame_id, pose {position, orientation}.
+    fn schema_name() -> &'static str {
+        "foxglove.PoseInFrame"
+    }
+    fn json_schema() -> String {
+        let vec3 = serde_json::json!({
+            "type": "object",
+            "properties": { "x": { "type": "number" }, "y": { "type": "number" },
+                            "z": { "type": "number" } }
+        });
+        serde_json::json!({
+            "title": "foxglove.PoseInFrame",
+            "description": "A timestamped pose for an object or reference frame in 3D space",
+            "type": "object",
+            "properties": {
+                "timestamp": {
+                    "type": "object",
+                    "properties": { "sec": { "type": "integer", "minimum": 0 },
+                                    "nsec": { "type": "integer", "minimum": 0, "maximum": 999999999 } }
+                },
+                "frame_id": { "type": "string" },
+                "pose": {
+                    "type": "object",
+                    "properties": {
+                        "position": vec3,
+                        "orientation": {
+                            "type": "object",
+                            "properties": { "x": { "type": "number" }, "y": { "type": "number" },
+                                            "z": { "type": "number" }, "w": { "type": "number" } }
+                        }
+                    }
+                }
+            }
+        })
+        .to_string()
+    }
+    /// Stamped with the capture time: the message's wall stamp (its arrival) minus the latency.
+    fn log_json(&self, wall_ns: u64) -> serde_json::Value {
+        let t = wall_ns.saturating_sub(self.latency_ns);
+        let [x, y, z] = self.position_ned_m;
+        let [qx, qy, qz, qw] = self.orientation_xyzw;
+        serde_json::json!({
+            "timestamp": { "sec": t / 1_000_000_000, "nsec": t % 1_000_000_000 },
+            "frame_id": MOCAP_FRAME_ID,
+            "pose": {
+                "position": { "x": x, "y": y, "z": z },
+                "orientation": { "x": qx, "y": qy, "z": qz, "w": qw }
+            }
+        })
+    }
+}
+
+/// The latest mocap pose carried forward to the moment it was published, for local consumers
+/// that need the present (setpoints, displays); never what is sent to the vehicle.
+#[derive(Debug, Clone, PartialEq, Serialize, JsonSchema)]
+pub struct MocapPrediction {
+    pub body: String,
+    /// The time predicted to, daemon monotonic ns.
+    pub at_ns: u64,
+    /// How far the pose was carried forward, ns.
+    pub horizon_ns: u64,
+    pub position_ned_m: [f64; 3],
+    pub velocity_ned_m_s: [f64; 3],
+    pub orientation_xyzw: [f64; 4],
+}
+
+/// Counters and measurements of the mocap stream, published once a second.
+#[derive(Debug, Clone, PartialEq, Serialize, JsonSchema)]
+pub struct MocapStatus {
+    pub body: String,
+    /// SERVERINFO received (the NatNet version and clock are known).
+    pub connected: bool,
+    pub natnet_version: String,
+    pub clock_frequency_hz: u64,
+    /// Valid poses of the body per second over the last window.
+    pub rate_hz: f64,
+    /// Motive's camera mid-exposure → transmit, last window, ms (mean and max).
+    pub exposure_to_transmit_ms: f64,
+    pub exposure_to_transmit_max_ms: f64,
+    /// Capture → our arrival (the stamp correction), last window, ms (mean and max).
+    pub latency_ms: f64,
+    pub latency_max_ms: f64,
+    pub frames: u64,
+    pub poses: u64,
+    pub tracking_lost: u64,
+    pub duplicates: u64,
+    pub out_of_order: u64,
+    pub body_missing: u64,
+    pub decode_errors: u64,
+    pub odometry_sent: u64,
+    /// ODOMETRY the vehicle link's mailbox refused (full or not running).
+    pub odometry_dropped: u64,
+    /// Whether the vehicle link's TIMESYNC has converged; until then PX4 stamps our poses at
+    /// their arrival, not their capture.
+    pub timesync_converged: bool,
+    /// "capture", "capture (timesync not converged)", "arrival".
+    pub stamping: String,
+    /// EKF2 parameters that contradict correct stamping, one sentence each.
+    pub warnings: Vec<String>,
+}
+
+/// The body's pose was lost (no valid pose for the configured time) or came back.
+#[derive(Debug, Clone, PartialEq, Serialize, JsonSchema)]
+pub struct MocapDropout {
+    pub body: String,
+    /// true: the dropout began; false: a valid pose came back.
+    pub lost: bool,
+    /// Time since the last valid pose's arrival, ms.
+    pub since_last_valid_ms: f64,
+    /// Daemon monotonic ns of the last valid pose's arrival; None if there never was one.
+    pub last_valid_ns: Option<u64>,
 }

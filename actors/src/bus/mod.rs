@@ -125,6 +125,13 @@ topics! {
     supervisor_event: SupervisorEvent => "/daemon/supervisor",
     log_line: LogLine => "/daemon/log",
     logger_stats: LoggerStats => "/daemon/logger_stats",
+    battery_module: BatteryModule => "/battery/module",
+    safety_event: SafetyEvent => "/safety/event",
+    can_link_stats: CanLinkStats => "/battery/can_stats",
+    mocap_pose: MocapPose => "/mocap/pose",
+    mocap_prediction: MocapPrediction => "/mocap/predicted",
+    mocap_status: MocapStatus => "/mocap/status",
+    mocap_dropout: MocapDropout => "/mocap/dropout",
 }
 
 /// The typed bus. Cheap to clone: every clone publishes into the same channels.
@@ -148,14 +155,20 @@ impl Default for BusCapacity {
     fn default() -> Self {
         // 1024 per topic is 1 s of 1 kHz telemetry; the firehose holds about 0.3 s of everything
         // the vehicle link can produce at full rate, which covers an MCAP chunk flush.
-        Self { per_topic: 1024, firehose: 65_536 }
+        Self {
+            per_topic: 1024,
+            firehose: 65_536,
+        }
     }
 }
 
 impl Bus {
     pub fn new(clock: Clock, capacity: BusCapacity) -> Self {
         Self {
-            channels: Arc::new(Channels::new(capacity.per_topic.max(1), capacity.firehose.max(1))),
+            channels: Arc::new(Channels::new(
+                capacity.per_topic.max(1),
+                capacity.firehose.max(1),
+            )),
             clock,
             firehose_drops: Arc::new(AtomicU64::new(0)),
         }
@@ -183,7 +196,10 @@ impl Bus {
     }
 
     pub fn subscribe<T: Topic>(&self) -> Subscriber<T> {
-        Subscriber { rx: T::sender(&self.channels).subscribe(), lagged: 0 }
+        Subscriber {
+            rx: T::sender(&self.channels).subscribe(),
+            lagged: 0,
+        }
     }
 
     /// Every message of every topic, for loggers and bridges.
