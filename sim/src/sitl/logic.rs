@@ -199,6 +199,11 @@ impl SitlVehicle {
         &mut self.sim
     }
 
+    /// Whether the TIMESYNC filter has converged (ODOMETRY stamps are mapped from then on).
+    pub fn timesync_converged(&self) -> bool {
+        self.timesync.converged()
+    }
+
     pub fn system_id(&self) -> u8 {
         self.config.system_id
     }

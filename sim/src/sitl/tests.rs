@@ -347,3 +347,93 @@ fn a_mission_upload_is_requested_item_by_item_and_acknowledged() {
         "a refused upload keeps the old mission"
     );
 }
+
+#[test]
+fn once_timesync_converges_odometry_stamps_are_mapped_into_the_vehicle_clock() {
+    let config = SitlConfig {
+        vision: VisionSource::External,
+        ..SitlConfig::default()
+    };
+    let mut v = SitlVehicle::new(&quad_x(), config).unwrap();
+    // The companion's clock runs 5 s ahead of the vehicle's.
+    let offset_us: u64 = 5_000_000;
+    send(&mut v, MavMessage::HEARTBEAT(HEARTBEAT_DATA::default()));
+    let mut answered = 0;
+    let mut fused_before = 0;
+    // 1 ms steps so each answer comes back well inside PX4's 10 ms round-trip limit.
+    for step in 0..70_000u64 {
+        for m in v.advance(0.001) {
+            if let MavMessage::TIMESYNC(t) = m
+                && t.tc1 == 0
+            {
+                // Answer at once: tc1 is the companion's clock in ns.
+                let tc1 = t.ts1 + (offset_us as i64) * 1000;
+                send(
+                    &mut v,
+                    MavMessage::TIMESYNC(TIMESYNC_DATA {
+                        tc1,
+                        ts1: t.ts1,
+                        target_system: 1,
+                        target_component: 1,
+                    }),
+                );
+                answered += 1;
+            }
+        }
+        if step == 69_000 {
+            fused_before = v.sim().vehicle().estimator().counters().fused;
+        }
+        if step >= 69_000 && step % 20 == 0 {
+            // A pose sampled now, stamped in the companion's clock.
+            let now = v.sim().time_us();
+            send(
+                &mut v,
+                MavMessage::ODOMETRY(ODOMETRY_DATA {
+                    time_usec: now + offset_us,
+                    x: 0.5,
+                    y: -0.5,
+                    z: -0.078,
+                    q: [1.0, 0.0, 0.0, 0.0],
+                    ..Default::default()
+                }),
+            );
+        }
+    }
+    assert!(
+        answered >= 500,
+        "PX4 converges after 500 samples; only {answered} exchanged"
+    );
+    let c = v.sim().vehicle().estimator().counters();
+    assert!(
+        c.fused > fused_before,
+        "mapped samples must be fused: {c:?}"
+    );
+    assert_eq!(
+        c.dropped_stale, 0,
+        "a correctly mapped stamp is never stale: {c:?}"
+    );
+    let e = v.sim().estimate();
+    assert!(e.position_valid);
+    assert!(
+        (e.position_ned_m.x - 0.5).abs() < 0.05,
+        "{:?}",
+        e.position_ned_m
+    );
+    assert!(v.timesync_converged());
+    // The mapping is really in use: a pose stamped 300 ms in the past lands 190 ms behind the
+    // 110 ms horizon and is never fused (on arrival time it would have been).
+    let now = v.sim().time_us();
+    send(
+        &mut v,
+        MavMessage::ODOMETRY(ODOMETRY_DATA {
+            time_usec: now + offset_us - 300_000,
+            x: 0.5,
+            y: -0.5,
+            z: -0.078,
+            q: [1.0, 0.0, 0.0, 0.0],
+            ..Default::default()
+        }),
+    );
+    v.advance(0.2);
+    assert_eq!(v.sim().vehicle().estimator().counters().dropped_stale, 1);
+}
