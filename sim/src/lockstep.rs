@@ -14,7 +14,8 @@
 //! time (as with a converged TIMESYNC), at its arrival, or off by a fixed error.
 //!
 //! Known limits: the accelerometer reads the specific force at the CoG (the lever arm from the CoG
-//! to the IMU is ignored); no IMU vibration, clipping or temperature drift.
+//! to the IMU is ignored) as of the start of the previous physics tick (≤ 1 ms old); no IMU
+//! vibration, clipping or temperature drift.
 
 use crate::dynamics::{Airframe, AirframeError, BodyState, Environment, Physics, RigAxis};
 use crate::estimator::{Estimate, ImuSample, VisionSample};
@@ -378,7 +379,13 @@ impl Sim {
             let s = self.physics.state();
             let n = &self.imu_noise;
             let gyro = s.rate_frd_rad_s + self.gyro_bias + self.imu_rng.normal3(n.gyro_noise_rad_s);
-            let loads = self.physics.loads_now(self.vehicle.motors());
+            // The loads of the last step's first RK4 stage: at most one physics tick (1 ms) old,
+            // and it saves a fifth derivative evaluation per IMU sample.
+            let loads = if self.ticks == 0 {
+                self.physics.loads_now(self.vehicle.motors())
+            } else {
+                *self.physics.loads()
+            };
             let accel = loads.specific_force_frd_m_s2 + self.imu_rng.normal3(n.accel_noise_m_s2);
             self.vehicle.on_imu(ImuSample {
                 time_us: now,
