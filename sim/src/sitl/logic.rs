@@ -142,24 +142,30 @@ pub struct SitlVehicle {
     last_time_us: u64,
 }
 
-fn text(s: &str) -> MavMessage {
-    let mut t = String::from(s);
-    t.truncate(50);
+/// The longest prefix of `s` that fits STATUSTEXT's 50 bytes without splitting a character
+/// (a parameter name from outside may hold any UTF-8).
+pub(crate) fn fit50(s: &str) -> &str {
+    let mut end = s.len().min(50);
+    while !s.is_char_boundary(end) {
+        end -= 1;
+    }
+    s.get(..end).unwrap_or("")
+}
+
+fn statustext(severity: MavSeverity, s: &str) -> MavMessage {
     MavMessage::STATUSTEXT(STATUSTEXT_DATA {
-        severity: MavSeverity::MAV_SEVERITY_INFO,
-        text: t.as_str().into(),
+        severity,
+        text: fit50(s).into(),
         ..Default::default()
     })
 }
 
+fn text(s: &str) -> MavMessage {
+    statustext(MavSeverity::MAV_SEVERITY_INFO, s)
+}
+
 fn warn(s: &str) -> MavMessage {
-    let mut t = String::from(s);
-    t.truncate(50);
-    MavMessage::STATUSTEXT(STATUSTEXT_DATA {
-        severity: MavSeverity::MAV_SEVERITY_CRITICAL,
-        text: t.as_str().into(),
-        ..Default::default()
-    })
+    statustext(MavSeverity::MAV_SEVERITY_CRITICAL, s)
 }
 
 fn param_id_str(id: &mavlink::types::CharArray<16>) -> String {

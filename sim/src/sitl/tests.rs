@@ -437,3 +437,25 @@ fn once_timesync_converges_odometry_stamps_are_mapped_into_the_vehicle_clock() {
     v.advance(0.2);
     assert_eq!(v.sim().vehicle().estimator().counters().dropped_stale, 1);
 }
+
+#[test]
+fn a_long_non_ascii_parameter_name_is_refused_without_panicking() {
+    let mut v = vehicle();
+    let name = "ÄÖÜ_ÄÖÜ_ÄÖÜ_ÄÖÜ_ÄÖÜ_ÄÖÜ_ÄÖÜ_ÄÖÜ";
+    let mut id = [0u8; 16];
+    for (d, b) in id.iter_mut().zip(name.as_bytes()) {
+        *d = *b;
+    }
+    let out = send(
+        &mut v,
+        MavMessage::PARAM_SET(PARAM_SET_DATA {
+            param_value: 1.0,
+            target_system: 1,
+            target_component: 1,
+            param_id: id.into(),
+            param_type: MavParamType::MAV_PARAM_TYPE_REAL32,
+        }),
+    );
+    assert!(matches!(out.first(), Some(MavMessage::STATUSTEXT(_))));
+    assert_eq!(super::logic::fit50("é".repeat(30).as_str()).len(), 50);
+}
