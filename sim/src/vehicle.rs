@@ -743,6 +743,9 @@ impl Vehicle {
                         yaw,
                         pdt,
                     );
+                    let out = out.filter(|o| {
+                        o.thrust_ned.iter().all(|x| x.is_finite()) && o.yaw_sp_rad.is_finite()
+                    });
                     match out {
                         Some(o) => {
                             let (q, thr) = thrust_to_attitude(o.thrust_ned, o.yaw_sp_rad);
@@ -751,8 +754,8 @@ impl Vehicle {
                             self.yawspeed_sp = o.yawspeed_sp_rad_s;
                         }
                         None => {
-                            // An unusable setpoint: level, hover thrust, as PX4's failsafe
-                            // setpoint does until the commander reacts.
+                            // An unusable setpoint (or a non-finite result): level, hover
+                            // thrust, as PX4's failsafe setpoint does until the commander reacts.
                             let (q, _) = thrust_to_attitude(Vector3::new(0.0, 0.0, -1.0), yaw);
                             self.att_sp = q;
                             self.thrust_sp = self.pos.gains.hover_thrust;

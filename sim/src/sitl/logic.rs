@@ -483,6 +483,17 @@ impl SitlVehicle {
             // Force setpoints are not supported by PX4 either; nothing usable is not a setpoint.
             return Vec::new();
         }
+        // A used field that is not finite makes the whole message unusable: it is dropped (and
+        // so is not proof of life) rather than letting an infinity reach the controllers.
+        let finite = |v: [f32; 3]| v.iter().all(|x| x.is_finite());
+        if (use_pos && !finite([m.x, m.y, m.z]))
+            || (use_vel && !finite([m.vx, m.vy, m.vz]))
+            || (use_acc && !finite([m.afx, m.afy, m.afz]))
+            || (use_yaw && !m.yaw.is_finite())
+            || (use_yaw_rate && !m.yaw_rate.is_finite())
+        {
+            return vec![warn("offboard: setpoint with non-finite values dropped")];
+        }
         let est = self.sim.estimate();
         let yaw_now = yaw_of(&est.attitude);
         let f = |x: f32| f64::from(x);

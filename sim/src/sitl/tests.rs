@@ -1,5 +1,8 @@
 //! Sans-IO tests of the SITL logic: messages in, messages out, simulated time as a parameter.
 
+// PX4 offboard frame 8 (MAV_FRAME_BODY_NED) is deprecated in the common dialect but still used.
+#![allow(deprecated)]
+
 use super::logic::{SitlConfig, SitlVehicle, VisionSource};
 use crate::fixtures::quad_x;
 use crate::vehicle::FlightMode;
@@ -458,4 +461,85 @@ fn a_long_non_ascii_parameter_name_is_refused_without_panicking() {
     );
     assert!(matches!(out.first(), Some(MavMessage::STATUSTEXT(_))));
     assert_eq!(super::logic::fit50("é".repeat(30).as_str()).len(), 50);
+}
+
+mod robustness {
+    use super::*;
+    use proptest::prelude::*;
+
+    fn any_f32() -> impl Strategy<Value = f32> {
+        prop_oneof![
+            Just(f32::NAN),
+            Just(f32::INFINITY),
+            Just(f32::NEG_INFINITY),
+            Just(f32::MAX),
+            -1e6f32..1e6f32,
+        ]
+    }
+
+    proptest! {
+        #![proptest_config(ProptestConfig::with_cases(64))]
+
+        /// Any numbers in commands, setpoints, parameters and mission items: no panic, and the
+        /// simulation keeps a finite state.
+        #[test]
+        fn hostile_values_never_panic_or_poison_the_state(
+            p in proptest::array::uniform7(any_f32()),
+            sp in proptest::array::uniform6(any_f32()),
+            mask in any::<u16>(),
+            cmd in 0usize..6,
+            index in any::<i16>(),
+            seq in any::<u16>(),
+        ) {
+            let mut v = vehicle();
+            v.advance(0.5);
+            let command = [
+                MavCmd::MAV_CMD_COMPONENT_ARM_DISARM,
+                MavCmd::MAV_CMD_DO_SET_MODE,
+                MavCmd::MAV_CMD_NAV_TAKEOFF,
+                MavCmd::MAV_CMD_NAV_LAND,
+                MavCmd::MAV_CMD_NAV_RETURN_TO_LAUNCH,
+                MavCmd::MAV_CMD_DO_SET_SERVO,
+            ][cmd];
+            v.handle(255, 190, &MavMessage::COMMAND_LONG(COMMAND_LONG_DATA {
+                param1: p[0], param2: p[1], param3: p[2], param4: p[3],
+                param5: p[4], param6: p[5], param7: p[6],
+                command, target_system: 1, target_component: 1, confirmation: 0,
+            }));
+            for _ in 0..5 {
+                v.handle(255, 190, &MavMessage::SET_POSITION_TARGET_LOCAL_NED(
+                    SET_POSITION_TARGET_LOCAL_NED_DATA {
+                        x: sp[0], y: sp[1], z: sp[2], vx: sp[3], vy: sp[4], vz: sp[5],
+                        yaw: p[0], yaw_rate: p[1],
+                        type_mask: PositionTargetTypemask::from_bits_truncate(mask),
+                        target_system: 1, target_component: 1,
+                        coordinate_frame: if mask & 1 == 0 {
+                            MavFrame::MAV_FRAME_LOCAL_NED
+                        } else {
+                            MavFrame::MAV_FRAME_BODY_NED
+                        },
+                        ..Default::default()
+                    }));
+                v.advance(0.05);
+            }
+            v.handle(255, 190, &MavMessage::COMMAND_LONG(COMMAND_LONG_DATA {
+                param1: 1.0, param2: 6.0, command: MavCmd::MAV_CMD_DO_SET_MODE,
+                target_system: 1, target_component: 1, ..Default::default()
+            }));
+            v.handle(255, 190, &MavMessage::PARAM_REQUEST_READ(PARAM_REQUEST_READ_DATA {
+                param_index: index, target_system: 1, target_component: 1, param_id: "MPC_XY_P".into(),
+            }));
+            v.handle(255, 190, &MavMessage::PARAM_SET(PARAM_SET_DATA {
+                param_value: p[2], target_system: 1, target_component: 1,
+                param_id: "MPC_XY_P".into(), param_type: MavParamType::MAV_PARAM_TYPE_REAL32,
+            }));
+            v.handle(255, 190, &MavMessage::MISSION_REQUEST_INT(MISSION_REQUEST_INT_DATA {
+                seq, target_system: 1, target_component: 1, ..Default::default()
+            }));
+            v.advance(1.0);
+            let t = v.sim().truth();
+            prop_assert!(t.position_ned_m.iter().all(|x| x.is_finite()));
+            prop_assert!(t.attitude.coords.iter().all(|x| x.is_finite()));
+        }
+    }
 }
