@@ -36,7 +36,8 @@ pub use error::{ConfigError, ConfigErrors, Violation};
 pub use sections::{
     BatteryAction, BatteryConfig, BatteryModuleConfig, BodySelector, CanAddress, CanAddressError,
     Compression, DaemonConfig, McapConfig, MocapConfig, MocapMode, OdometryFrame, RerunConfig,
-    RouteConfig, SigningConfig, SigningKeyError, Stamping, SupervisorConfig, UpAxis, VehicleConfig,
+    RouteConfig, RtkConfig, RtkSource, RtkSourceError, SigningConfig, SigningKeyError, Stamping,
+    SupervisorConfig, UpAxis, VehicleConfig,
 };
 
 use check::Scope;
@@ -67,6 +68,9 @@ pub struct Config {
     /// `[mocap]`: no mocap actor when absent.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub mocap: Option<MocapConfig>,
+    /// `[rtk]`: no RTK correction relay when absent.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub rtk: Option<RtkConfig>,
 }
 
 /// Values put in for required keys that are missing, only so that the rest of their section
@@ -148,6 +152,9 @@ impl Config {
         if let Some(mocap) = &self.mocap {
             mocap.validate(&mut Scope::new("mocap", &mut out));
         }
+        if let Some(rtk) = &self.rtk {
+            rtk.validate(&mut Scope::new("rtk", &mut out));
+        }
         self.validate_claims(&mut out);
         out
     }
@@ -206,6 +213,13 @@ impl Config {
             claims.extend(mocap.resources().into_iter().map(|resource| Claim {
                 key: "mocap.data_port".to_owned(),
                 value: mocap.data_port.to_string(),
+                resource,
+            }));
+        }
+        if let Some(rtk) = &self.rtk {
+            claims.extend(rtk.source.resources().into_iter().map(|resource| Claim {
+                key: "rtk.source".to_owned(),
+                value: rtk.source.to_string(),
                 resource,
             }));
         }

@@ -14,7 +14,7 @@ use std::path::PathBuf;
 
 use parcelgcs_config::{
     BatteryAction, BatteryConfig, BatteryModuleConfig, Compression, Config, DaemonConfig,
-    McapConfig, MocapConfig, MocapMode, OdometryFrame, RerunConfig, RouteConfig, SigningConfig,
+    McapConfig, MocapConfig, MocapMode, OdometryFrame, RerunConfig, RouteConfig, RtkConfig, SigningConfig,
     Stamping, SupervisorConfig, UpAxis, VehicleConfig, parse,
 };
 use toml::Value;
@@ -129,6 +129,18 @@ fn fully_populated() -> Config {
             orientation_stddev_rad: 0.1,
             set_ekf2_params: true,
         }),
+        rtk: Some(RtkConfig {
+            source: "ntrip:caster.local:2101/MOUNT".parse().unwrap(),
+            ntrip_version: 1,
+            user: Some("rover".into()),
+            password: Some("secret".into()),
+            gga_interval_s: 5,
+            allow_message_types: vec![1005, 1077],
+            stale_after_ms: 3000,
+            reconnect_initial_ms: 200,
+            reconnect_max_ms: 10000,
+            replay_frames_per_s: 10.0,
+        }),
     }
 }
 
@@ -149,6 +161,8 @@ motor = 1
 belt = 1
 [mocap]
 rigid_body = \"parcel\"
+[rtk]
+source = \"tcp:127.0.0.1:5000\"
 ";
 
 fn to_value(config: &Config) -> Value {

@@ -12,6 +12,7 @@ pub mod mcap;
 pub mod mocap;
 pub mod rerun;
 pub mod route;
+pub mod rtk;
 pub mod supervisor;
 pub mod vehicle;
 
@@ -21,5 +22,6 @@ pub use mcap::{Compression, McapConfig};
 pub use mocap::{BodySelector, MocapConfig, MocapMode, OdometryFrame, Stamping, UpAxis};
 pub use rerun::RerunConfig;
 pub use route::RouteConfig;
+pub use rtk::{RtkConfig, RtkSource, RtkSourceError};
 pub use supervisor::SupervisorConfig;
 pub use vehicle::{SigningConfig, SigningKeyError, VehicleConfig};
