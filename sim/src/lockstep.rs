@@ -118,6 +118,8 @@ pub enum SimError {
     BadPhysicsRate { physics_hz: u32 },
     #[error("IMU rate {imu_hz} Hz must divide the physics rate {physics_hz} Hz")]
     BadImuRate { imu_hz: u32, physics_hz: u32 },
+    #[error("CA_ROTOR_COUNT is {param_count} but the airframe has {rotors} rotors")]
+    GeometryMismatch { param_count: i32, rotors: usize },
 }
 
 /// The true state as an outside observer sees it, at the IMU.
@@ -174,6 +176,14 @@ impl Sim {
             });
         }
         let airframe = Airframe::from_drone(drone)?;
+        // A store written for another airframe would mix for the wrong motors.
+        let param_count = params.int("CA_ROTOR_COUNT");
+        if usize::try_from(param_count).ok() != Some(airframe.rotor_count()) {
+            return Err(SimError::GeometryMismatch {
+                param_count,
+                rotors: airframe.rotor_count(),
+            });
+        }
         let physics = Physics::on_ground(airframe, config.environment.clone(), config.seed);
         let rates = LoopRates {
             imu_hz: f64::from(config.imu_hz),

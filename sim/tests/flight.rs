@@ -401,3 +401,17 @@ fn a_mission_takes_off_visits_its_waypoints_and_lands() {
     assert!(at_corner, "the second waypoint must be visited");
     assert_eq!(reached, vec![0, 1, 2]);
 }
+
+#[test]
+fn a_parameter_store_for_another_airframe_is_refused() {
+    let mut params = parcelgcs_sim::params::ParamStore::new();
+    params.apply_geometry(&quad_x()).unwrap();
+    let err = Sim::with_params(&box8(), SimConfig::default(), params).unwrap_err();
+    assert!(matches!(
+        err,
+        parcelgcs_sim::SimError::GeometryMismatch {
+            param_count: 4,
+            rotors: 8
+        }
+    ));
+}
