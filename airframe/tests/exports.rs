@@ -237,7 +237,13 @@ fn write_all_writes_every_file_and_the_xml_ones_parse() {
     let pl = plan_for(Platform::C);
     let dir = out_dir("write_all_c");
     let written = export::write_all(&pl, &dir).unwrap();
-    assert_eq!(written.len(), 11);
+    assert_eq!(written.len(), 12);
+    let drone = export::read_drone(&dir).unwrap();
+    assert_eq!(
+        drone,
+        pl.drone(),
+        "drone.json reads back to the plan's drone"
+    );
     for p in &written {
         assert!(
             std::fs::metadata(p).unwrap().len() > 0,

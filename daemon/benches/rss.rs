@@ -38,14 +38,33 @@ fn frames() -> Vec<Vec<u8>> {
         system_status: MavState::MAV_STATE_STANDBY,
         mavlink_version: 3,
     });
-    let att = MavMessage::ATTITUDE(ATTITUDE_DATA { roll: 0.01, yaw: 1.0, ..Default::default() });
-    let pos = MavMessage::LOCAL_POSITION_NED(LOCAL_POSITION_NED_DATA { z: -2.0, ..Default::default() });
-    let sys = MavMessage::SYS_STATUS(SYS_STATUS_DATA { voltage_battery: 16_000, ..Default::default() });
-    [hb, att, pos, sys].iter().map(|m| enc.encode(m, 0)).collect()
+    let att = MavMessage::ATTITUDE(ATTITUDE_DATA {
+        roll: 0.01,
+        yaw: 1.0,
+        ..Default::default()
+    });
+    let pos = MavMessage::LOCAL_POSITION_NED(LOCAL_POSITION_NED_DATA {
+        z: -2.0,
+        ..Default::default()
+    });
+    let sys = MavMessage::SYS_STATUS(SYS_STATUS_DATA {
+        voltage_battery: 16_000,
+        ..Default::default()
+    });
+    [hb, att, pos, sys]
+        .iter()
+        .map(|m| enc.encode(m, 0))
+        .collect()
 }
 
 /// Runs one phase: `rate` frames/s for `secs`; returns (min, max) RSS in KiB over the phase.
-fn phase(sock: &UdpSocket, peer: std::net::SocketAddr, pid: u32, rate: u64, secs: u64) -> (u64, u64) {
+fn phase(
+    sock: &UdpSocket,
+    peer: std::net::SocketAddr,
+    pid: u32,
+    rate: u64,
+    secs: u64,
+) -> (u64, u64) {
     let frames = frames();
     let start = Instant::now();
     let (mut lo, mut hi) = (u64::MAX, 0);
@@ -54,7 +73,11 @@ fn phase(sock: &UdpSocket, peer: std::net::SocketAddr, pid: u32, rate: u64, secs
     while start.elapsed() < Duration::from_secs(secs) {
         let due = start + Duration::from_secs_f64(i as f64 / rate as f64);
         if Instant::now() >= due {
-            let f = if rate <= 1 { &frames[0] } else { &frames[(i % 4) as usize] };
+            let f = if rate <= 1 {
+                &frames[0]
+            } else {
+                &frames[(i % 4) as usize]
+            };
             let _ = sock.send_to(f, peer);
             i += 1;
         }
@@ -92,17 +115,30 @@ fn main() {
         .unwrap();
     // The daemon's first heartbeat tells us where it listens.
     let mut buf = [0u8; 512];
-    sock.set_read_timeout(Some(Duration::from_secs(30))).unwrap();
-    let (_, daemon) = sock.recv_from(&mut buf).expect("the daemon sends its heartbeat");
+    sock.set_read_timeout(Some(Duration::from_secs(30)))
+        .unwrap();
+    let (_, daemon) = sock
+        .recv_from(&mut buf)
+        .expect("the daemon sends its heartbeat");
     sock.set_nonblocking(true).unwrap();
     let pid = child.id();
     let idle = phase(&sock, daemon, pid, 1, secs);
     let loaded = phase(&sock, daemon, pid, 1000, secs);
-    let _ = Command::new("kill").arg("-TERM").arg(pid.to_string()).status();
+    let _ = Command::new("kill")
+        .arg("-TERM")
+        .arg(pid.to_string())
+        .status();
     let _ = child.wait();
     println!("| phase | seconds | RSS min (MiB) | RSS max (MiB) |");
     println!("|---|---|---|---|");
-    for (name, (lo, hi)) in [("idle (heartbeats only)", idle), ("1 kHz telemetry, loggers on", loaded)] {
-        println!("| {name} | {secs} | {:.1} | {:.1} |", lo as f64 / 1024.0, hi as f64 / 1024.0);
+    for (name, (lo, hi)) in [
+        ("idle (heartbeats only)", idle),
+        ("1 kHz telemetry, loggers on", loaded),
+    ] {
+        println!(
+            "| {name} | {secs} | {:.1} | {:.1} |",
+            lo as f64 / 1024.0,
+            hi as f64 / 1024.0
+        );
     }
 }

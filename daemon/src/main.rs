@@ -4,6 +4,7 @@
 mod logging;
 mod plan;
 mod run;
+mod sim;
 mod wiring;
 
 use std::path::PathBuf;
@@ -34,6 +35,8 @@ enum Command {
     },
     /// Propose the module layout for a parcel and write every file the vehicle needs.
     Plan(plan::PlanArgs),
+    /// Run the built-in simulated vehicle (a PX4 SITL stand-in) over MAVLink.
+    Sim(sim::SimArgs),
     /// Work with config files.
     Config {
         #[command(subcommand)]
@@ -58,6 +61,13 @@ fn main() -> ExitCode {
             Err(e) => {
                 eprintln!("parcelgcs plan: {e:#}");
                 ExitCode::from(2)
+            }
+        },
+        Command::Sim(args) => match sim::run(&args) {
+            Ok(()) => ExitCode::SUCCESS,
+            Err(e) => {
+                eprintln!("parcelgcs sim: {e:#}");
+                ExitCode::FAILURE
             }
         },
         Command::Run { config } => {

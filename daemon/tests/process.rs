@@ -278,3 +278,57 @@ async fn after_sigkill_the_chunks_written_so_far_still_read() {
         "complete chunks have good CRCs: {report}"
     );
 }
+
+#[tokio::test]
+async fn the_daemon_flies_the_built_in_simulator_over_real_mavlink() {
+    let dir = tempfile::tempdir().unwrap();
+    let mut sim = Command::new(BIN)
+        .args([
+            "sim",
+            "--platform",
+            "A",
+            "--mavlink",
+            "udpin:127.0.0.1:0",
+            "--speed",
+            "1",
+        ])
+        .stdin(Stdio::null())
+        .stderr(Stdio::piped())
+        .kill_on_drop(true)
+        .spawn()
+        .unwrap();
+    let mut sim_err = BufReader::new(sim.stderr.take().unwrap()).lines();
+    let line = tokio::time::timeout(EVENT_TIMEOUT, sim_err.next_line())
+        .await
+        .unwrap()
+        .unwrap()
+        .unwrap();
+    let port: u16 = line
+        .split("simulated vehicle on ")
+        .nth(1)
+        .and_then(|s| s.split_whitespace().next())
+        .and_then(|a| a.rsplit(':').next())
+        .and_then(|p| p.parse().ok())
+        .unwrap_or_else(|| panic!("sim announces its address: {line}"));
+    let (child, mut logs) = start_daemon(&run_config(dir.path(), port));
+    wait_log(&mut logs, "vehicle link up").await;
+    signal(&child, libc::SIGTERM);
+    let out = tokio::time::timeout(EVENT_TIMEOUT, child.wait_with_output())
+        .await
+        .unwrap()
+        .unwrap();
+    assert_eq!(out.status.code(), Some(0));
+    sim.start_kill().unwrap();
+    let report = check_mcap("full", &files_in(&dir.path().join("mcap"), "mcap")[0]);
+    assert!(
+        report["by_topic"]["/vehicle/state"].as_u64().unwrap_or(0) > 0,
+        "{report}"
+    );
+    assert!(
+        report["by_topic"]["/vehicle/attitude"]
+            .as_u64()
+            .unwrap_or(0)
+            > 0,
+        "{report}"
+    );
+}

@@ -34,8 +34,37 @@ pub enum ExportError {
     },
     #[error("mixer: {0}")]
     Mixer(#[from] MixerError),
-    #[error("plan.json: {0}")]
+    #[error("json: {0}")]
     Json(#[from] serde_json::Error),
+}
+
+/// The assembled drone as JSON, the file the simulator (`parcelgcs sim --plan DIR`) and the
+/// configurator read back: mass, CoG, inertia and every rotor, in the body FRD frame.
+pub const DRONE_FILE: &str = "drone.json";
+
+/// Why a plan folder's drone cannot be read.
+#[derive(Debug, thiserror::Error)]
+pub enum ReadDroneError {
+    #[error("cannot read {path}: {source} (write it with `parcelgcs plan --out DIR`)")]
+    Io {
+        path: PathBuf,
+        source: std::io::Error,
+    },
+    #[error("{path}: {source}")]
+    Json {
+        path: PathBuf,
+        source: serde_json::Error,
+    },
+}
+
+/// Reads `DIR/drone.json` as written by [`write_all`].
+pub fn read_drone(dir: &Path) -> Result<crate::AssembledDrone, ReadDroneError> {
+    let path = dir.join(DRONE_FILE);
+    let text = std::fs::read_to_string(&path).map_err(|source| ReadDroneError::Io {
+        path: path.clone(),
+        source,
+    })?;
+    serde_json::from_str(&text).map_err(|source| ReadDroneError::Json { path, source })
 }
 
 /// Every file as (path relative to the output directory, text).
@@ -64,6 +93,10 @@ pub fn files(plan: &Plan) -> Result<Vec<(PathBuf, String)>, ExportError> {
         (model_dir.join("tuning.launch"), gazebo::launch_file(plan)),
         ("assembly.txt".into(), text::assembly(plan)),
         ("plan.json".into(), text::plan_json(plan)?),
+        (
+            DRONE_FILE.into(),
+            serde_json::to_string_pretty(&plan.drone())?,
+        ),
         ("top_view.svg".into(), svg::top_view(plan)),
     ])
 }

@@ -1,0 +1,82 @@
+//! `parcelgcs sim`: the built-in simulated vehicle as a process, speaking MAVLink 2 over UDP as
+//! PX4 SITL does, for the daemon (or QGroundControl, or pymavlink) to fly.
+
+use std::net::SocketAddr;
+use std::path::PathBuf;
+
+use anyhow::{Context as _, bail};
+use parcelgcs_airframe::{Catalog, PlanSettings, Platform, export, plan};
+use parcelgcs_config::MavAddress;
+use parcelgcs_sim::sitl::{ServeOptions, SitlConfig, serve};
+
+#[derive(Debug, clap::Args)]
+pub struct SimArgs {
+    /// A plan folder written by `parcelgcs plan --out DIR` (reads its drone.json).
+    #[arg(long, conflicts_with = "platform")]
+    pub plan: Option<PathBuf>,
+    /// One of the paper's Table 1 platforms, planned with the default catalog.
+    #[arg(long, value_parser = ["A", "B", "C", "D"])]
+    pub platform: Option<String>,
+    /// Where the vehicle talks: `udpout:HOST:PORT` sends to a ground station (as PX4 SITL sends
+    /// to 14540), `udpin:ADDR:PORT` waits for one to speak first.
+    #[arg(long, default_value = "udpout:127.0.0.1:14540")]
+    pub mavlink: String,
+    /// Simulated seconds per wall second.
+    #[arg(long, default_value_t = 1.0)]
+    pub speed: f64,
+}
+
+pub fn run(args: &SimArgs) -> anyhow::Result<()> {
+    let drone = match (&args.plan, &args.platform) {
+        (Some(dir), _) => export::read_drone(dir)?,
+        (None, p) => {
+            let platform = match p.as_deref().unwrap_or("A") {
+                "A" => Platform::A,
+                "B" => Platform::B,
+                "C" => Platform::C,
+                _ => Platform::D,
+            };
+            let catalog = Catalog::default_catalog().context("default module catalog")?;
+            plan(&platform.parcel(), &catalog, &PlanSettings::default())
+                .context("plan the platform")?
+                .drone()
+        }
+    };
+    let address: MavAddress = args
+        .mavlink
+        .parse()
+        .map_err(|e| anyhow::anyhow!("--mavlink: {e}"))?;
+    let (bind, peer): (SocketAddr, Option<SocketAddr>) = match address {
+        MavAddress::UdpOut(peer) => (([0, 0, 0, 0], 0).into(), Some(peer)),
+        MavAddress::UdpIn(local) => (local, None),
+        other => bail!("--mavlink {other}: the simulator speaks UDP only (udpin: or udpout:)"),
+    };
+    let options = ServeOptions {
+        bind,
+        peer,
+        speed: args.speed,
+        ..ServeOptions::default()
+    };
+    let rt = tokio::runtime::Builder::new_current_thread()
+        .enable_all()
+        .build()?;
+    rt.block_on(async move {
+        let shutdown = async {
+            let _ = tokio::signal::ctrl_c().await;
+        };
+        serve(
+            &drone,
+            SitlConfig::default(),
+            options,
+            |local| {
+                eprintln!(
+                    "parcelgcs sim: simulated vehicle on {local} ({} rotors)",
+                    drone.rotors.len()
+                )
+            },
+            shutdown,
+        )
+        .await
+    })?;
+    Ok(())
+}
