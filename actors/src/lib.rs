@@ -9,6 +9,7 @@ pub mod bus;
 pub mod clock;
 pub mod log_layer;
 pub mod mcap_log;
+pub mod mocap;
 pub mod rerun_log;
 pub mod supervisor;
 pub mod vehicle;
