@@ -1,7 +1,8 @@
 //! The SITL vehicle's protocol logic, sans-IO: what PX4 SITL says and how it answers.
 //!
 //! Streams (PX4's default rates on a UDP link, rounded): HEARTBEAT, SYS_STATUS and BATTERY_STATUS
-//! at 1 Hz, ATTITUDE at 50 Hz, LOCAL_POSITION_NED and ODOMETRY (the estimate) at 30 Hz, TIMESYNC
+//! at 1 Hz, ATTITUDE at 50 Hz, LOCAL_POSITION_NED, ODOMETRY and GLOBAL_POSITION_INT (the estimate;
+//! global about the simulated home) at 30 Hz, TIMESYNC
 //! requests at 10 Hz once a peer has spoken, STATUSTEXT for the vehicle's messages,
 //! MISSION_CURRENT at 1 Hz and MISSION_ITEM_REACHED as items complete.
 //!
@@ -28,7 +29,8 @@
 //! from the peer ([`VisionSource::External`]), stamped through the TIMESYNC offset once converged
 //! and at arrival before, as PX4's `Timesync::sync_stamp`.
 //!
-//! Known limits: no MAVLink signing towards the peer, no COMMAND_INT, no SET_ATTITUDE_TARGET,
+//! Known limits: no GNSS (no GPS_RAW_INT; GLOBAL_POSITION_INT is the local estimate projected
+//! about home), no MAVLink signing towards the peer, no COMMAND_INT, no SET_ATTITUDE_TARGET,
 //! no MISSION_SET_CURRENT, no geofence/rally, a battery model that is only a rough drain.
 
 // PX4 still speaks several messages and frames the common dialect marks deprecated
@@ -320,6 +322,30 @@ impl SitlVehicle {
             rollspeed: w.x as f32,
             pitchspeed: w.y as f32,
             yawspeed: w.z as f32,
+        })
+    }
+
+    /// GLOBAL_POSITION_INT from the local estimate about the simulated home (no GNSS is
+    /// simulated; the origin is PX4 SITL's default home).
+    fn global_position_msg(&self) -> MavMessage {
+        let e = self.sim.estimate();
+        let p = e.position_ned_m;
+        let v = e.velocity_ned_m_s;
+        let ground_z = self.sim.vehicle().home().z;
+        let lat = HOME_LAT_DEG + (p.x / EARTH_RADIUS_M).to_degrees();
+        let lon =
+            HOME_LON_DEG + (p.y / (EARTH_RADIUS_M * HOME_LAT_DEG.to_radians().cos())).to_degrees();
+        let yaw = yaw_of(&e.attitude).to_degrees().rem_euclid(360.0);
+        MavMessage::GLOBAL_POSITION_INT(GLOBAL_POSITION_INT_DATA {
+            time_boot_ms: (self.now_us() / 1000) as u32,
+            lat: (lat * 1e7) as i32,
+            lon: (lon * 1e7) as i32,
+            alt: ((HOME_ALT_M - (p.z - ground_z)) * 1000.0) as i32,
+            relative_alt: (-(p.z - ground_z) * 1000.0) as i32,
+            vx: (v.x * 100.0) as i16,
+            vy: (v.y * 100.0) as i16,
+            vz: (v.z * 100.0) as i16,
+            hdg: (yaw * 100.0) as u16,
         })
     }
 
@@ -845,6 +871,7 @@ impl SitlVehicle {
         }
         if self.position.due(now) {
             out.extend(self.position_msgs());
+            out.push(self.global_position_msg());
         }
         if self.peer_seen && self.timesync_req.due(now) {
             let (tc1, ts1) = TimesyncEstimator::request(now * 1000);

@@ -86,6 +86,26 @@ fn the_heartbeat_carries_px4s_custom_mode_and_armed_flag() {
 }
 
 #[test]
+fn global_position_is_the_local_estimate_projected_about_the_simulated_home() {
+    let mut v = vehicle();
+    let out = v.advance(1.0);
+    let g = out
+        .iter()
+        .rev()
+        .find_map(|m| match m {
+            MavMessage::GLOBAL_POSITION_INT(g) => Some(g.clone()),
+            _ => None,
+        })
+        .expect("GLOBAL_POSITION_INT is streamed");
+    // On the ground at the origin: home's latitude/longitude, 488 m AMSL; before arming home is
+    // the local origin on the ground, and the IMU sits on the 8 cm parcel.
+    assert!((g.lat - 473_977_420).abs() <= 2, "lat {}", g.lat);
+    assert!((g.lon - 85_455_940).abs() <= 2, "lon {}", g.lon);
+    assert!((g.relative_alt - 78).abs() < 10, "relative_alt {} mm", g.relative_alt);
+    assert_eq!(g.alt - g.relative_alt, 488_000);
+}
+
+#[test]
 fn arming_before_a_local_position_is_temporarily_rejected_with_a_reason() {
     let mut v = vehicle();
     let out = send(
