@@ -7,6 +7,7 @@
 //! parameter store), [`control`] (the cascade), [`estimator`] (the EKF2 stand-in), [`vehicle`] (the flight
 //! controller: commander, navigator, cascade), [`lockstep`] (the in-process simulator), [`math`].
 
+pub mod battery;
 pub mod control;
 pub mod dynamics;
 pub mod estimator;
