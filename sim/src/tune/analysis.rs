@@ -81,15 +81,15 @@ pub fn analyse(samples: &[f64], dt_s: f64, saturated: bool, cfg: &AnalysisConfig
         out.verdict = Verdict::Saturated;
         return out;
     }
+    if saturated {
+        out.verdict = Verdict::Saturated;
+    }
     if samples.len() < 3 {
         return out;
     }
     let mean = samples.iter().sum::<f64>() / samples.len() as f64;
     let y = |i: usize| samples.get(i).map_or(0.0, |v| v - mean);
     out.peak = samples.iter().map(|v| (v - mean).abs()).fold(0.0, f64::max);
-    if saturated {
-        out.verdict = Verdict::Saturated;
-    }
     let floor = out.peak * cfg.noise_floor.max(0.0);
 
     // Zero crossings, interpolated; then the peak of each complete half-cycle between two.

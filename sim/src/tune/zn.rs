@@ -48,7 +48,9 @@ pub struct SearchConfig {
 
 impl Default for SearchConfig {
     /// Tuned for a drone's rate loop: Kp in normalised torque per rad/s (PX4's defaults are
-    /// 0.15), a 0.1 rad/s (6 °/s) pulse of 20 ms, 1.5 s of response (10–50 cycles of a rate loop).
+    /// 0.15), a 0.02 rad/s (about 1 °/s) pulse of 20 ms — small, so that even at a few times Ku
+    /// the pulse itself asks for well under the torque a heavy drone has left above hover — and
+    /// 1.5 s of response (10–50 cycles of a rate loop).
     fn default() -> Self {
         Self {
             kp_start: 0.005,
@@ -57,7 +59,7 @@ impl Default for SearchConfig {
             max_trials: 40,
             kp_max: 50.0,
             excitation: Excitation {
-                amplitude: 0.1,
+                amplitude: 0.02,
                 pulse_s: 0.02,
                 record_s: 1.5,
             },
