@@ -415,3 +415,43 @@ fn a_parameter_store_for_another_airframe_is_refused() {
         }
     ));
 }
+
+#[test]
+fn the_lockstep_clock_runs_at_500_and_2000_hz_and_refuses_bad_rates() {
+    for (physics_hz, imu_hz) in [(500, 250), (2000, 500)] {
+        let config = SimConfig {
+            physics_hz,
+            imu_hz,
+            ..SimConfig::default()
+        };
+        let mut sim = Sim::new(&quad_x(), config).unwrap();
+        // Uneven steps accumulate: 0.0015 s × 1000 = 1.5 s exactly in whole ticks.
+        for _ in 0..1000 {
+            sim.step(0.0015);
+        }
+        assert_eq!(sim.time_us(), 1_500_000);
+        sim.arm().unwrap();
+        sim.takeoff(Some(1.0)).unwrap();
+        assert!(
+            sim.run_until(15.0, |s| s.status().mode == FlightMode::Hold),
+            "{physics_hz} Hz physics must fly"
+        );
+    }
+    let bad = |physics_hz, imu_hz| {
+        Sim::new(
+            &quad_x(),
+            SimConfig {
+                physics_hz,
+                imu_hz,
+                ..SimConfig::default()
+            },
+        )
+        .is_err()
+    };
+    assert!(bad(400, 200), "below 500 Hz");
+    assert!(bad(1000, 300), "IMU rate must divide the physics rate");
+    assert!(
+        bad(3000, 500),
+        "1e6 / 3000 is not a whole number of microseconds"
+    );
+}
