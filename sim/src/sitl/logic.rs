@@ -11,7 +11,8 @@
 //! RTL, MISSION, OFFBOARD), NAV_TAKEOFF, NAV_LAND, NAV_RETURN_TO_LAUNCH; others are answered
 //! UNSUPPORTED. A refused command is TEMPORARILY_REJECTED with a STATUSTEXT saying why, as PX4.
 //!
-//! Offboard: SET_POSITION_TARGET_LOCAL_NED in MAV_FRAME_LOCAL_NED (1) or MAV_FRAME_BODY_NED (8;
+//! Offboard: SET_ATTITUDE_TARGET (attitude + thrust, or body rates + thrust with the attitude
+//! ignored) and SET_POSITION_TARGET_LOCAL_NED in MAV_FRAME_LOCAL_NED (1) or MAV_FRAME_BODY_NED (8;
 //! velocity/acceleration rotated by the current heading, position as an offset from the current
 //! position), with PX4's `type_mask` grouping: the position, velocity and acceleration triples are
 //! each used only when none of their three ignore bits is set, yaw and yaw rate separately.
@@ -30,7 +31,7 @@
 //! and at arrival before, as PX4's `Timesync::sync_stamp`.
 //!
 //! Known limits: no GNSS (no GPS_RAW_INT; GLOBAL_POSITION_INT is the local estimate projected
-//! about home), no MAVLink signing towards the peer, no COMMAND_INT, no SET_ATTITUDE_TARGET,
+//! about home), no MAVLink signing towards the peer, no COMMAND_INT,
 //! no MISSION_SET_CURRENT, no geofence/rally, a battery model that is only a rough drain.
 
 // PX4 still speaks several messages and frames the common dialect marks deprecated
@@ -559,6 +560,55 @@ impl SitlVehicle {
         Vec::new()
     }
 
+    /// SET_ATTITUDE_TARGET: an attitude with collective thrust, or (attitude ignored) body rates
+    /// with thrust, as PX4's offboard attitude/rate control. Thrust is PX4's normalised collective
+    /// in [0, 1]; `thrust_body` (bit 32) and a message that ignores the throttle are not
+    /// supported.
+    fn attitude_target(&mut self, m: &SET_ATTITUDE_TARGET_DATA) -> Vec<MavMessage> {
+        use AttitudeTargetTypemask as A;
+        let mask = m.type_mask;
+        if mask.contains(A::ATTITUDE_TARGET_TYPEMASK_THRUST_BODY_SET)
+            || mask.contains(A::ATTITUDE_TARGET_TYPEMASK_THROTTLE_IGNORE)
+            || !m.thrust.is_finite()
+        {
+            return vec![warn(
+                "offboard: attitude target without collective thrust dropped",
+            )];
+        }
+        let thrust = f64::from(m.thrust).clamp(0.0, 1.0);
+        let sp = if mask.contains(A::ATTITUDE_TARGET_TYPEMASK_ATTITUDE_IGNORE) {
+            let rates = [m.body_roll_rate, m.body_pitch_rate, m.body_yaw_rate];
+            let ignore = [
+                A::ATTITUDE_TARGET_TYPEMASK_BODY_ROLL_RATE_IGNORE,
+                A::ATTITUDE_TARGET_TYPEMASK_BODY_PITCH_RATE_IGNORE,
+                A::ATTITUDE_TARGET_TYPEMASK_BODY_YAW_RATE_IGNORE,
+            ];
+            let mut r = Vector3::zeros();
+            for i in 0..3 {
+                if !mask.contains(ignore[i]) {
+                    if !rates[i].is_finite() {
+                        return vec![warn("offboard: non-finite rate target dropped")];
+                    }
+                    r[i] = f64::from(rates[i]);
+                }
+            }
+            OffboardSetpoint::Rates {
+                rates_frd_rad_s: r,
+                thrust,
+            }
+        } else {
+            let q = m.q.map(f64::from);
+            let norm = q.iter().map(|x| x * x).sum::<f64>().sqrt();
+            if !(norm.is_finite() && norm > 1e-3) {
+                return vec![warn("offboard: invalid attitude quaternion dropped")];
+            }
+            let attitude = UnitQuaternion::from_quaternion(Quaternion::new(q[0], q[1], q[2], q[3]));
+            OffboardSetpoint::Attitude { attitude, thrust }
+        };
+        self.sim.set_offboard_setpoint(sp);
+        Vec::new()
+    }
+
     fn param_set(&mut self, m: &PARAM_SET_DATA) -> Vec<MavMessage> {
         let name = param_id_str(&m.param_id);
         let Some((index, p)) = self.sim.params().lookup(&name) else {
@@ -783,6 +833,9 @@ impl SitlVehicle {
             }
             MavMessage::SET_POSITION_TARGET_LOCAL_NED(m) if targets_us(m.target_system, 0) => {
                 self.position_target(m)
+            }
+            MavMessage::SET_ATTITUDE_TARGET(m) if targets_us(m.target_system, 0) => {
+                self.attitude_target(m)
             }
             MavMessage::ODOMETRY(o) if self.config.vision == VisionSource::External => {
                 let q = UnitQuaternion::from_quaternion(Quaternion::new(

@@ -101,7 +101,11 @@ fn global_position_is_the_local_estimate_projected_about_the_simulated_home() {
     // the local origin on the ground, and the IMU sits on the 8 cm parcel.
     assert!((g.lat - 473_977_420).abs() <= 2, "lat {}", g.lat);
     assert!((g.lon - 85_455_940).abs() <= 2, "lon {}", g.lon);
-    assert!((g.relative_alt - 78).abs() < 10, "relative_alt {} mm", g.relative_alt);
+    assert!(
+        (g.relative_alt - 78).abs() < 10,
+        "relative_alt {} mm",
+        g.relative_alt
+    );
     assert_eq!(g.alt - g.relative_alt, 488_000);
 }
 
@@ -230,6 +234,46 @@ fn type_mask_groups_select_position_velocity_or_neither() {
         panic!("no setpoint")
     };
     assert_eq!(t.velocity_ned_m_s.x, 9.0);
+}
+
+#[test]
+fn set_attitude_target_gives_attitude_or_rate_setpoints() {
+    use crate::vehicle::OffboardSetpoint;
+    let mut v = vehicle();
+    v.advance(0.1);
+    let msg = |mask: u8, q: [f32; 4], thrust: f32| {
+        MavMessage::SET_ATTITUDE_TARGET(SET_ATTITUDE_TARGET_DATA {
+            q,
+            body_roll_rate: 0.5,
+            body_pitch_rate: -0.25,
+            body_yaw_rate: 0.1,
+            thrust,
+            target_system: 1,
+            target_component: 1,
+            type_mask: AttitudeTargetTypemask::from_bits_truncate(mask),
+            ..Default::default()
+        })
+    };
+    // Attitude (rates ignored).
+    send(&mut v, msg(0b0000_0111, [1.0, 0.0, 0.0, 0.0], 0.6));
+    assert!(matches!(
+        v.sim().vehicle().offboard_setpoint(),
+        Some(OffboardSetpoint::Attitude { thrust, .. }) if (thrust - 0.6).abs() < 1e-6
+    ));
+    // Rates (attitude ignored, yaw rate ignored too).
+    send(&mut v, msg(0b1000_0100, [0.0; 4], 0.5));
+    let Some(OffboardSetpoint::Rates {
+        rates_frd_rad_s: r,
+        thrust,
+    }) = v.sim().vehicle().offboard_setpoint()
+    else {
+        panic!("expected a rate setpoint")
+    };
+    assert_eq!((r.x, r.y, r.z), (0.5, -0.25, 0.0));
+    assert!((thrust - 0.5).abs() < 1e-6);
+    // A zero quaternion is not an attitude.
+    let out = send(&mut v, msg(0b0000_0111, [0.0; 4], 0.5));
+    assert!(matches!(out.first(), Some(MavMessage::STATUSTEXT(_))));
 }
 
 #[test]
