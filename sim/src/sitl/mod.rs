@@ -8,6 +8,7 @@
 //! the wall clock (real time or scaled).
 
 pub mod logic;
+pub mod natnet;
 pub mod rtk_base;
 pub mod runner;
 #[cfg(test)]
