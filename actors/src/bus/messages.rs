@@ -57,6 +57,9 @@ plain_schema!(
     MocapPrediction,
     MocapStatus,
     MocapDropout,
+    RtkStatus,
+    RtkEvent,
+    MissionEvent,
 );
 
 /// The vehicle's heartbeat came or went.
@@ -557,4 +560,66 @@ pub struct MocapDropout {
     pub since_last_valid_ms: f64,
     /// Daemon monotonic ns of the last valid pose's arrival; None if there never was one.
     pub last_valid_ns: Option<u64>,
+}
+
+/// Counters of one RTCM message number the relay saw.
+#[derive(Debug, Clone, PartialEq, Serialize, JsonSchema)]
+pub struct RtkTypeCount {
+    pub number: u16,
+    /// "1005", "GPS MSM7", ...
+    pub name: String,
+    pub messages: u64,
+    pub bytes: u64,
+    /// Frames of this number dropped by the allow list.
+    pub filtered: u64,
+}
+
+/// The RTK relay's telemetry, published once a second.
+#[derive(Debug, Clone, PartialEq, Serialize, JsonSchema)]
+pub struct RtkStatus {
+    /// The source as configured (`ntrip:caster:2101/MOUNT`).
+    pub source: String,
+    pub connected: bool,
+    pub bytes_in: u64,
+    /// Frames with a good CRC-24Q.
+    pub frames: u64,
+    pub crc_failures: u64,
+    pub discarded_bytes: u64,
+    /// Frames relayed to the vehicle (after the allow list).
+    pub relayed_frames: u64,
+    /// GPS_RTCM_DATA messages handed to the vehicle link.
+    pub mavlink_messages: u64,
+    /// GPS_RTCM_DATA messages the vehicle link's full mailbox refused.
+    pub send_failures: u64,
+    pub per_type: Vec<RtkTypeCount>,
+    /// Since the last relayed frame; None before the first.
+    pub last_correction_age_ms: Option<u64>,
+    /// GPS_RAW_INT.fix_type of the vehicle (5 RTK float, 6 RTK fixed); None before one came.
+    pub vehicle_fix_type: Option<u8>,
+    /// "no_fix", "2d", "3d", "dgps", "rtk_float", "rtk_fixed", "unknown".
+    pub vehicle_fix: String,
+    pub reconnects: u32,
+    pub gga_sent: u64,
+}
+
+/// Something the RTK relay wants the operator to know.
+#[derive(Debug, Clone, PartialEq, Serialize, JsonSchema)]
+pub struct RtkEvent {
+    /// "connected", "disconnected", "refused", "corrections_stopped", "corrections_resumed",
+    /// "fix_changed".
+    pub kind: String,
+    pub detail: String,
+    pub last_correction_age_ms: Option<u64>,
+    pub vehicle_fix_type: Option<u8>,
+}
+
+/// Progress of a mission: upload, start and the vehicle's MISSION_CURRENT / ITEM_REACHED.
+#[derive(Debug, Clone, PartialEq, Serialize, JsonSchema)]
+pub struct MissionEvent {
+    /// "uploaded", "upload_failed", "cleared", "started", "current", "reached", "finished".
+    pub kind: String,
+    /// The item concerned (current or reached), or the item count for "uploaded".
+    pub seq: u16,
+    pub total: u16,
+    pub detail: String,
 }

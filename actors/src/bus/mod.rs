@@ -132,6 +132,9 @@ topics! {
     mocap_prediction: MocapPrediction => "/mocap/predicted",
     mocap_status: MocapStatus => "/mocap/status",
     mocap_dropout: MocapDropout => "/mocap/dropout",
+    rtk_status: RtkStatus => "/rtk/status",
+    rtk_event: RtkEvent => "/rtk/event",
+    mission_event: MissionEvent => "/mission/event",
 }
 
 /// The typed bus. Cheap to clone: every clone publishes into the same channels.
