@@ -11,11 +11,13 @@
 
 pub mod catalog;
 pub mod export;
+pub mod gains;
 pub mod generator;
 pub mod layout;
 pub mod mixer;
 pub mod parcel;
 pub mod platforms;
+pub mod trajectory;
 pub mod vehicle;
 
 pub use catalog::{Catalog, CatalogError};
