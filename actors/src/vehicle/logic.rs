@@ -66,6 +66,9 @@ pub struct CommandRequest {
 pub type ReplyId = u64;
 
 /// What the logic wants done.
+// Outputs live for one loop turn in a short Vec; boxing the large MavMessage would cost an
+// allocation per frame sent for no gain.
+#[allow(clippy::large_enum_variant)]
 #[derive(Debug, Clone, PartialEq)]
 pub enum Output {
     Send(MavMessage),
@@ -183,15 +186,15 @@ impl LinkLogic {
             })));
             self.next_timesync = now + self.p.timesync_period_ns;
         }
-        if let (true, Some(last)) = (self.up, self.last_heartbeat) {
-            if now >= last + self.p.link_timeout_ns {
-                self.up = false;
-                out.push(Output::Publish(Publish::Link(LinkEvent {
-                    up: false,
-                    system_id: self.p.target_system,
-                    reason: format!("no heartbeat for {} ms", self.p.link_timeout_ns / MS),
-                })));
-            }
+        if let (true, Some(last)) = (self.up, self.last_heartbeat)
+            && now >= last + self.p.link_timeout_ns
+        {
+            self.up = false;
+            out.push(Output::Publish(Publish::Link(LinkEvent {
+                up: false,
+                system_id: self.p.target_system,
+                reason: format!("no heartbeat for {} ms", self.p.link_timeout_ns / MS),
+            })));
         }
         let due: Vec<u32> = self
             .in_flight
@@ -200,7 +203,9 @@ impl LinkLogic {
             .map(|(&c, _)| c)
             .collect();
         for cmd in due {
-            let Some(f) = self.in_flight.get_mut(&cmd) else { continue };
+            let Some(f) = self.in_flight.get_mut(&cmd) else {
+                continue;
+            };
             if f.attempts > self.p.command_retries {
                 let f = self.in_flight.remove(&cmd);
                 if let Some(f) = f {
@@ -232,13 +237,22 @@ impl LinkLogic {
         let msg = command_long(&self.p, &request, 0);
         self.in_flight.insert(
             id,
-            InFlight { reply, request, attempts: 1, deadline: now + self.p.command_timeout_ns },
+            InFlight {
+                reply,
+                request,
+                attempts: 1,
+                deadline: now + self.p.command_timeout_ns,
+            },
         );
         vec![Output::Send(msg)]
     }
 
     fn start_waiting(&mut self, cmd: u32, now: MonoNs) -> Vec<Output> {
-        let Some(pos) = self.waiting.iter().position(|(_, r)| r.command as u32 == cmd) else {
+        let Some(pos) = self
+            .waiting
+            .iter()
+            .position(|(_, r)| r.command as u32 == cmd)
+        else {
             return Vec::new();
         };
         match self.waiting.remove(pos) {
@@ -262,7 +276,9 @@ impl LinkLogic {
 
     /// A frame from the vehicle link.
     pub fn on_frame(&mut self, frame: &Frame, now: MonoNs) -> Vec<Output> {
-        let Some(msg) = &frame.message else { return Vec::new() };
+        let Some(msg) = &frame.message else {
+            return Vec::new();
+        };
         let mut out = Vec::new();
         let from_target = frame.system_id == self.p.target_system;
         match msg {
@@ -276,7 +292,10 @@ impl LinkLogic {
                     })));
                 } else if from_target {
                     let u = self.timesync.update(ts.tc1, ts.ts1, now);
-                    if matches!(u, TimesyncUpdate::Used { .. } | TimesyncUpdate::HighRtt { .. }) {
+                    if matches!(
+                        u,
+                        TimesyncUpdate::Used { .. } | TimesyncUpdate::HighRtt { .. }
+                    ) {
                         out.push(Output::Publish(Publish::Timesync(TimesyncEstimate {
                             offset_ns: self.timesync.offset_ns(),
                             rtt_ns: match u {
@@ -361,7 +380,9 @@ fn command_long(p: &LinkParams, r: &CommandRequest, confirmation: u8) -> MavMess
 }
 
 fn vehicle_state(frame: &Frame, hb: &HEARTBEAT_DATA) -> VehicleState {
-    let custom = hb.base_mode.contains(MavModeFlag::MAV_MODE_FLAG_CUSTOM_MODE_ENABLED);
+    let custom = hb
+        .base_mode
+        .contains(MavModeFlag::MAV_MODE_FLAG_CUSTOM_MODE_ENABLED);
     let mode = if hb.autopilot == MavAutopilot::MAV_AUTOPILOT_PX4 && custom {
         Px4Mode::from_custom_mode(hb.custom_mode).name()
     } else {
@@ -370,7 +391,9 @@ fn vehicle_state(frame: &Frame, hb: &HEARTBEAT_DATA) -> VehicleState {
     VehicleState {
         system_id: frame.system_id,
         component_id: frame.component_id,
-        armed: hb.base_mode.contains(MavModeFlag::MAV_MODE_FLAG_SAFETY_ARMED),
+        armed: hb
+            .base_mode
+            .contains(MavModeFlag::MAV_MODE_FLAG_SAFETY_ARMED),
         mode,
         custom_mode: hb.custom_mode,
         base_mode: hb.base_mode.bits(),

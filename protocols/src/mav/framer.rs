@@ -54,9 +54,17 @@ impl Frame {
 #[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
 pub enum FrameError {
     #[error("bad crc on message {msg_id}: expected {expected:#06x}, found {found:#06x}")]
-    BadCrc { msg_id: u32, expected: u16, found: u16 },
+    BadCrc {
+        msg_id: u32,
+        expected: u16,
+        found: u16,
+    },
     #[error("bad signature on message {msg_id} from {system_id}/{component_id}")]
-    BadSignature { msg_id: u32, system_id: u8, component_id: u8 },
+    BadSignature {
+        msg_id: u32,
+        system_id: u8,
+        component_id: u8,
+    },
     #[error("replayed or stale signature timestamp on message {msg_id}")]
     StaleSignature { msg_id: u32 },
     #[error("unsigned message {msg_id} refused: signing is required")]
@@ -110,7 +118,10 @@ enum Scan {
 
 impl Framer {
     pub fn new(signing: Option<SigningKey>) -> Self {
-        Self { signing, ..Self::default() }
+        Self {
+            signing,
+            ..Self::default()
+        }
     }
 
     pub fn stats(&self) -> FrameStats {
@@ -156,7 +167,11 @@ impl Framer {
                         Err(e) => {
                             // A bad CRC may mean a false start byte: resync one byte on. Other
                             // errors are well-framed frames we refuse: drop them whole.
-                            let skip = if matches!(e, FrameError::BadCrc { .. }) { 1 } else { len };
+                            let skip = if matches!(e, FrameError::BadCrc { .. }) {
+                                1
+                            } else {
+                                len
+                            };
                             self.buf.drain(..skip);
                             return Some(Err(e));
                         }
@@ -168,19 +183,37 @@ impl Framer {
 
     fn scan(&self) -> Scan {
         let Some(start) = self.buf.iter().position(|&b| b == STX_V1 || b == STX_V2) else {
-            return if self.buf.is_empty() { Scan::NeedMore } else { Scan::Skip(self.buf.len()) };
+            return if self.buf.is_empty() {
+                Scan::NeedMore
+            } else {
+                Scan::Skip(self.buf.len())
+            };
         };
         if start > 0 {
             return Scan::Skip(start);
         }
-        let Some(&len) = self.buf.get(1) else { return Scan::NeedMore };
+        let Some(&len) = self.buf.get(1) else {
+            return Scan::NeedMore;
+        };
         let total = if self.buf[0] == STX_V1 {
             V1_OVERHEAD + usize::from(len)
         } else {
-            let Some(&flags) = self.buf.get(2) else { return Scan::NeedMore };
-            V2_OVERHEAD + usize::from(len) + if flags & IFLAG_SIGNED != 0 { SIGNATURE_LEN } else { 0 }
+            let Some(&flags) = self.buf.get(2) else {
+                return Scan::NeedMore;
+            };
+            V2_OVERHEAD
+                + usize::from(len)
+                + if flags & IFLAG_SIGNED != 0 {
+                    SIGNATURE_LEN
+                } else {
+                    0
+                }
         };
-        if self.buf.len() < total { Scan::NeedMore } else { Scan::Frame(total) }
+        if self.buf.len() < total {
+            Scan::NeedMore
+        } else {
+            Scan::Frame(total)
+        }
     }
 
     fn check(&mut self, raw: &[u8]) -> Result<Frame, FrameError> {
@@ -193,9 +226,25 @@ impl Framer {
                 return Err(FrameError::IncompatFlags { flags });
             }
             let id = u32::from_le_bytes([raw[7], raw[8], raw[9], 0]);
-            (MavlinkVersion::V2, raw[4], raw[5], raw[6], id, 10, flags & IFLAG_SIGNED != 0)
+            (
+                MavlinkVersion::V2,
+                raw[4],
+                raw[5],
+                raw[6],
+                id,
+                10,
+                flags & IFLAG_SIGNED != 0,
+            )
         } else {
-            (MavlinkVersion::V1, raw[2], raw[3], raw[4], u32::from(raw[5]), 6, false)
+            (
+                MavlinkVersion::V1,
+                raw[2],
+                raw[3],
+                raw[4],
+                u32::from(raw[5]),
+                6,
+                false,
+            )
         };
         let crc_at = payload_at + len;
         let found = u16::from_le_bytes([raw[crc_at], raw[crc_at + 1]]);
@@ -205,7 +254,11 @@ impl Framer {
             let expected = mavlink::calculate_crc(&raw[1..crc_at], MavMessage::extra_crc(msg_id));
             if expected != found {
                 self.stats.bad_crc += 1;
-                return Err(FrameError::BadCrc { msg_id, expected, found });
+                return Err(FrameError::BadCrc {
+                    msg_id,
+                    expected,
+                    found,
+                });
             }
         }
         self.check_signature(raw, signed, v2, msg_id, sys, comp)?;
@@ -214,7 +267,10 @@ impl Framer {
                 Ok(m) => Some(m),
                 Err(e) => {
                     self.stats.bad_payload += 1;
-                    return Err(FrameError::Payload { msg_id, reason: e.to_string() });
+                    return Err(FrameError::Payload {
+                        msg_id,
+                        reason: e.to_string(),
+                    });
                 }
             }
         } else {
@@ -242,7 +298,9 @@ impl Framer {
         sys: u8,
         comp: u8,
     ) -> Result<(), FrameError> {
-        let Some(signing) = &self.signing else { return Ok(()) };
+        let Some(signing) = &self.signing else {
+            return Ok(());
+        };
         if !signed {
             if signing.accept_unsigned {
                 return Ok(());
@@ -259,15 +317,19 @@ impl Framer {
         msg.calculate_signature(&signing.key, &mut sig);
         if sig != msg.signature_value() {
             self.stats.bad_signature += 1;
-            return Err(FrameError::BadSignature { msg_id, system_id: sys, component_id: comp });
+            return Err(FrameError::BadSignature {
+                msg_id,
+                system_id: sys,
+                component_id: comp,
+            });
         }
         let ts = msg.signature_timestamp();
         let key = (msg.signature_link_id(), sys, comp);
-        if let Some(&last) = self.stream_timestamps.get(&key) {
-            if ts <= last {
-                self.stats.bad_signature += 1;
-                return Err(FrameError::StaleSignature { msg_id });
-            }
+        if let Some(&last) = self.stream_timestamps.get(&key)
+            && ts <= last
+        {
+            self.stats.bad_signature += 1;
+            return Err(FrameError::StaleSignature { msg_id });
         }
         self.stream_timestamps.insert(key, ts);
         Ok(())
@@ -286,7 +348,13 @@ pub struct Encoder {
 
 impl Encoder {
     pub fn new(system_id: u8, component_id: u8, signing: Option<SigningKey>) -> Self {
-        Self { system_id, component_id, sequence: 0, signing, last_timestamp: 0 }
+        Self {
+            system_id,
+            component_id,
+            sequence: 0,
+            signing,
+            last_timestamp: 0,
+        }
     }
 
     /// Encodes `msg` as the next frame. `wall_us` is wall time in µs since the Unix epoch, used
@@ -297,8 +365,11 @@ impl Encoder {
 
     /// Encodes with another source address (a router re-emitting on behalf of a peer).
     pub fn encode_as(&mut self, sys: u8, comp: u8, msg: &MavMessage, wall_us: u64) -> Vec<u8> {
-        let header =
-            MavHeader { system_id: u32::from(sys), component_id: comp, sequence: self.sequence };
+        let header = MavHeader {
+            system_id: u32::from(sys),
+            component_id: comp,
+            sequence: self.sequence,
+        };
         self.sequence = self.sequence.wrapping_add(1);
         let mut raw = MAVLinkV2MessageRaw::new();
         match &self.signing {
@@ -310,7 +381,8 @@ impl Encoder {
                 let ts = since_epoch_10us.max(self.last_timestamp + 1);
                 self.last_timestamp = ts;
                 *raw.signature_link_id_mut() = signing.link_id;
-                raw.signature_timestamp_bytes_mut().copy_from_slice(&ts.to_le_bytes()[..6]);
+                raw.signature_timestamp_bytes_mut()
+                    .copy_from_slice(&ts.to_le_bytes()[..6]);
                 let mut sig = [0u8; 6];
                 raw.calculate_signature(&signing.key, &mut sig);
                 raw.signature_value_mut().copy_from_slice(&sig);
