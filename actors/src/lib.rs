@@ -11,6 +11,7 @@ pub mod log_layer;
 pub mod mcap_log;
 pub mod mission;
 pub mod mocap;
+pub mod offboard;
 pub mod rerun_log;
 pub mod rtk;
 pub mod supervisor;

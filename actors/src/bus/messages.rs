@@ -60,6 +60,9 @@ plain_schema!(
     RtkStatus,
     RtkEvent,
     MissionEvent,
+    OffboardEvent,
+    OffboardSetpoint,
+    PreflightReport,
 );
 
 /// The vehicle's heartbeat came or went.
@@ -622,4 +625,56 @@ pub struct MissionEvent {
     pub seq: u16,
     pub total: u16,
     pub detail: String,
+}
+
+/// A phase change of the offboard experiment (Table 2): "warmup", "engage", "offboard",
+/// "takeoff", "hold_before", "lissajous", "hold_after", "land", "done", "aborted".
+#[derive(Debug, Clone, PartialEq, Serialize, JsonSchema)]
+pub struct OffboardEvent {
+    pub phase: String,
+    /// Flight time, s from arming (0 before).
+    pub t_s: f64,
+    pub detail: String,
+}
+
+/// A trajectory point as streamed to the vehicle (SET_POSITION_TARGET_LOCAL_NED), NED frame.
+#[derive(Debug, Clone, PartialEq, Serialize, JsonSchema)]
+pub struct OffboardSetpoint {
+    /// Flight time, s from arming (0 while streaming the ground point before it).
+    pub t_s: f64,
+    /// The Table 2 phase: "ground", "takeoff", "hold_before", "lissajous", "hold_after", "land".
+    pub phase: String,
+    pub position_ned_m: [f64; 3],
+    pub velocity_ned_m_s: [f64; 3],
+    pub acceleration_ned_m_s2: [f64; 3],
+    pub yaw_rad: f64,
+    pub yaw_rate_rad_s: f64,
+}
+
+/// One pre-flight check item's verdict.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, JsonSchema)]
+#[serde(rename_all = "snake_case")]
+pub enum PreflightStatus {
+    Pass,
+    Fail,
+    /// Its source is not running: fails.
+    Unavailable,
+    /// Skipped by the operator's config: does not block, is reported.
+    Skipped,
+}
+
+/// One line of the pre-flight check.
+#[derive(Debug, Clone, PartialEq, Serialize, JsonSchema)]
+pub struct PreflightItem {
+    /// "link", "mocap", "estimator", "params", "batteries", "geofence".
+    pub name: String,
+    pub status: PreflightStatus,
+    pub detail: String,
+}
+
+/// The pre-flight check before arming; `passed` false refuses the flight.
+#[derive(Debug, Clone, PartialEq, Serialize, JsonSchema)]
+pub struct PreflightReport {
+    pub passed: bool,
+    pub items: Vec<PreflightItem>,
 }

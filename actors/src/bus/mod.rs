@@ -135,6 +135,9 @@ topics! {
     rtk_status: RtkStatus => "/rtk/status",
     rtk_event: RtkEvent => "/rtk/event",
     mission_event: MissionEvent => "/mission/event",
+    offboard_event: OffboardEvent => "/offboard/event",
+    offboard_setpoint: OffboardSetpoint => "/offboard/setpoint",
+    preflight_report: PreflightReport => "/offboard/preflight",
 }
 
 /// The typed bus. Cheap to clone: every clone publishes into the same channels.
