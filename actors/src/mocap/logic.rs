@@ -157,6 +157,8 @@ pub struct Counters {
     pub body_missing: u64,
     pub decode_errors: u64,
     pub no_latency_fields: u64,
+    /// Poses captured before the daemon's clock started, which no monotonic stamp can carry.
+    pub before_clock_start: u64,
     pub odometry: u64,
 }
 
@@ -712,7 +714,10 @@ impl MocapLogic {
             self.counters.no_latency_fields += 1;
         }
         let latency_ns = (latency_s * 1e9) as u64;
-        let capture_ns = now.saturating_sub(latency_ns);
+        let Some(capture_ns) = now.checked_sub(latency_ns) else {
+            self.counters.before_clock_start += 1;
+            return;
+        };
         let pose = MocapPose {
             body: self.body_name.clone(),
             body_id: id,

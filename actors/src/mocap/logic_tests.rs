@@ -257,10 +257,24 @@ fn odometry_goes_out_before_anything_is_published() {
     let mut out = Vec::new();
     l.step(
         Input::Datagram(&frame(1, [0.0; 3], [0.0, 0.0, 0.0, 1.0], true)),
-        MS,
+        S + MS,
         &mut out,
     );
     assert!(matches!(out.first(), Some(Output::Vehicle(_))), "{out:?}");
+}
+
+#[test]
+fn a_pose_captured_before_the_clock_started_is_dropped_and_counted() {
+    let mut l = connected("parcel");
+    let mut out = Vec::new();
+    // 3.5 ms of latency, arriving 1 ms after the daemon's clock started.
+    l.step(
+        Input::Datagram(&frame(1, [0.0; 3], [0.0, 0.0, 0.0, 1.0], true)),
+        MS,
+        &mut out,
+    );
+    assert!(poses(&out).is_empty() && odometry(&out).is_empty());
+    assert_eq!(l.counters().before_clock_start, 1);
 }
 
 #[test]
@@ -284,25 +298,29 @@ fn untracked_duplicate_and_out_of_order_frames_are_dropped_and_counted() {
     let mut l = connected("parcel");
     let mut out = Vec::new();
     let q = [0.0, 0.0, 0.0, 1.0];
-    l.step(Input::Datagram(&frame(10, [0.0; 3], q, true)), MS, &mut out);
     l.step(
         Input::Datagram(&frame(10, [0.0; 3], q, true)),
-        2 * MS,
+        S + MS,
+        &mut out,
+    );
+    l.step(
+        Input::Datagram(&frame(10, [0.0; 3], q, true)),
+        S + 2 * MS,
         &mut out,
     );
     l.step(
         Input::Datagram(&frame(9, [0.0; 3], q, true)),
-        3 * MS,
+        S + 3 * MS,
         &mut out,
     );
     l.step(
         Input::Datagram(&frame(11, [0.0; 3], q, false)),
-        4 * MS,
+        S + 4 * MS,
         &mut out,
     );
     l.step(
         Input::Datagram(&frame(12, [0.0; 3], [0.0; 4], true)),
-        5 * MS,
+        S + 5 * MS,
         &mut out,
     );
     l.step(Input::Datagram(&[7, 0, 200, 0, 1]), 6 * MS, &mut out);
@@ -314,12 +332,12 @@ fn untracked_duplicate_and_out_of_order_frames_are_dropped_and_counted() {
     // Motive restarting its count (a jump back of RESTART_JUMP or more) is not reordering.
     l.step(
         Input::Datagram(&frame(2000, [0.0; 3], q, true)),
-        7 * MS,
+        S + 7 * MS,
         &mut out,
     );
     l.step(
         Input::Datagram(&frame(1, [0.0; 3], q, true)),
-        8 * MS,
+        S + 8 * MS,
         &mut out,
     );
     assert_eq!(l.counters().poses, 3);
@@ -332,16 +350,20 @@ fn a_body_not_in_the_frame_or_not_yet_named_is_counted_missing() {
     let mut out = Vec::new();
     l.step(Input::Datagram(&server_info()), 0, &mut out);
     let q = [0.0, 0.0, 0.0, 1.0];
-    l.step(Input::Datagram(&frame(1, [0.0; 3], q, true)), MS, &mut out);
+    l.step(
+        Input::Datagram(&frame(1, [0.0; 3], q, true)),
+        S + MS,
+        &mut out,
+    );
     assert_eq!(
         l.counters().body_missing,
         1,
         "no MODELDEF yet: the name is unknown"
     );
-    l.step(Input::Datagram(&model_def()), 2 * MS, &mut out);
+    l.step(Input::Datagram(&model_def()), S + 2 * MS, &mut out);
     l.step(
         Input::Datagram(&frame(2, [0.0; 3], q, true)),
-        3 * MS,
+        S + 3 * MS,
         &mut out,
     );
     assert_eq!(l.counters().poses, 1);
@@ -401,7 +423,7 @@ fn status_reports_rate_latency_and_whether_timesync_converged() {
     for i in 0..60 {
         l.step(
             Input::Datagram(&frame(i + 1, [0.0; 3], q, true)),
-            S / 60 * i as u64 + MS,
+            S / 60 * i as u64 + 10 * MS,
             &mut out,
         );
     }
