@@ -72,7 +72,12 @@ pub struct Transaction {
 }
 
 impl Transaction {
-    fn new(target: Target, items: Vec<MISSION_ITEM_INT_DATA>, timeout_ns: u64, retries: u32) -> Self {
+    fn new(
+        target: Target,
+        items: Vec<MISSION_ITEM_INT_DATA>,
+        timeout_ns: u64,
+        retries: u32,
+    ) -> Self {
         Self {
             target,
             items,
@@ -93,9 +98,8 @@ impl Transaction {
         retries: u32,
         now: u64,
     ) -> Result<(Self, MavMessage), MissionError> {
-        let count = u16::try_from(items.len()).map_err(|_| MissionError::TooLong {
-            count: items.len(),
-        })?;
+        let count =
+            u16::try_from(items.len()).map_err(|_| MissionError::TooLong { count: items.len() })?;
         for (i, it) in items.iter_mut().enumerate() {
             it.seq = i as u16;
             it.target_system = target.system;
@@ -215,7 +219,7 @@ impl Transaction {
         };
         let msg = MavMessage::MISSION_ITEM_INT(item);
         if let Phase::Uploading { last, sent } = &mut self.phase {
-            *last = Box::new(msg.clone());
+            **last = msg.clone();
             *sent = (*sent).max(seq + 1);
         }
         // A request is an answer: the retry budget starts again for the next message.
@@ -279,19 +283,15 @@ impl Follower {
     pub fn on_message(&mut self, msg: &MavMessage) -> Vec<Progress> {
         let mut out = Vec::new();
         match msg {
-            MavMessage::MISSION_CURRENT(c) => {
-                if self.current != Some(c.seq) {
-                    self.current = Some(c.seq);
-                    out.push(Progress::Current(c.seq));
-                }
+            MavMessage::MISSION_CURRENT(c) if self.current != Some(c.seq) => {
+                self.current = Some(c.seq);
+                out.push(Progress::Current(c.seq));
             }
-            MavMessage::MISSION_ITEM_REACHED(r) => {
-                if !self.reached.contains(&r.seq) {
-                    self.reached.push(r.seq);
-                    out.push(Progress::Reached(r.seq));
-                    if self.total > 0 && r.seq + 1 == self.total {
-                        out.push(Progress::Finished);
-                    }
+            MavMessage::MISSION_ITEM_REACHED(r) if !self.reached.contains(&r.seq) => {
+                self.reached.push(r.seq);
+                out.push(Progress::Reached(r.seq));
+                if self.total > 0 && r.seq + 1 == self.total {
+                    out.push(Progress::Finished);
                 }
             }
             _ => {}

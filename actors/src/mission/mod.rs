@@ -24,7 +24,9 @@ use tokio_util::sync::CancellationToken;
 use crate::bus::{Bus, Direction, GlobalPosition, MavlinkFrame, MissionEvent, Subscriber};
 use crate::vehicle::VehicleHandle;
 use crate::vehicle::logic::CommandRequest;
-use logic::{DEFAULT_RETRIES, DEFAULT_TIMEOUT_NS, Follower, MissionError, Progress, Target, Transaction};
+use logic::{
+    DEFAULT_RETRIES, DEFAULT_TIMEOUT_NS, Follower, MissionError, Progress, Target, Transaction,
+};
 use plan::Home;
 
 /// Decodes the vehicle's frames from the bus.
@@ -128,7 +130,12 @@ impl MissionClient {
             Err(e) => Err(e),
         };
         self.bus.publish(MissionEvent {
-            kind: if r.is_ok() { "uploaded" } else { "upload_failed" }.into(),
+            kind: if r.is_ok() {
+                "uploaded"
+            } else {
+                "upload_failed"
+            }
+            .into(),
             seq: total,
             total,
             detail: r.as_ref().err().map(|e| e.to_string()).unwrap_or_default(),
@@ -180,8 +187,11 @@ impl MissionClient {
         )
         .await?;
         let (p1, p2, p3) = Px4Mode::AutoMission.do_set_mode_params();
-        self.command(MavCmd::MAV_CMD_DO_SET_MODE, [p1, p2, p3, 0.0, 0.0, 0.0, 0.0])
-            .await?;
+        self.command(
+            MavCmd::MAV_CMD_DO_SET_MODE,
+            [p1, p2, p3, 0.0, 0.0, 0.0, 0.0],
+        )
+        .await?;
         self.bus.publish(MissionEvent {
             kind: "started".into(),
             seq: 0,

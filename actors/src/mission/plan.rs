@@ -11,9 +11,7 @@
 
 #![allow(deprecated)]
 
-use parcelgcs_protocols::mav::common::{
-    MISSION_ITEM_INT_DATA, MavCmd, MavFrame, MavMissionType,
-};
+use parcelgcs_protocols::mav::common::{MISSION_ITEM_INT_DATA, MavCmd, MavFrame, MavMissionType};
 
 /// The paper's outdoor leg: 50 m.
 pub const PAPER_DISTANCE_M: f64 = 50.0;
@@ -82,10 +80,31 @@ pub fn point_to_point(
     let (lat, lon) = destination(home, distance_m, bearing_deg);
     let alt = altitude_m as f32;
     vec![
-        item(0, MavCmd::MAV_CMD_NAV_TAKEOFF, home.lat_deg, home.lon_deg, alt, 0.0),
+        item(
+            0,
+            MavCmd::MAV_CMD_NAV_TAKEOFF,
+            home.lat_deg,
+            home.lon_deg,
+            alt,
+            0.0,
+        ),
         item(1, MavCmd::MAV_CMD_NAV_WAYPOINT, lat, lon, alt, ACCEPTANCE_M),
-        item(2, MavCmd::MAV_CMD_NAV_WAYPOINT, home.lat_deg, home.lon_deg, alt, ACCEPTANCE_M),
-        item(3, MavCmd::MAV_CMD_NAV_LAND, home.lat_deg, home.lon_deg, 0.0, 0.0),
+        item(
+            2,
+            MavCmd::MAV_CMD_NAV_WAYPOINT,
+            home.lat_deg,
+            home.lon_deg,
+            alt,
+            ACCEPTANCE_M,
+        ),
+        item(
+            3,
+            MavCmd::MAV_CMD_NAV_LAND,
+            home.lat_deg,
+            home.lon_deg,
+            0.0,
+            0.0,
+        ),
     ]
 }
 
@@ -97,6 +116,7 @@ pub fn paper_outdoor_mission(home: &Home) -> Vec<MISSION_ITEM_INT_DATA> {
 /// North and east offsets of (lat, lon) from home, metres (flat Earth, for checking legs).
 pub fn offset_ne_m(home: &Home, lat_deg: f64, lon_deg: f64) -> (f64, f64) {
     let n = (lat_deg - home.lat_deg).to_radians() * EARTH_RADIUS_M;
-    let e = (lon_deg - home.lon_deg).to_radians() * EARTH_RADIUS_M * home.lat_deg.to_radians().cos();
+    let e =
+        (lon_deg - home.lon_deg).to_radians() * EARTH_RADIUS_M * home.lat_deg.to_radians().cos();
     (n, e)
 }

@@ -51,9 +51,17 @@ fn the_paper_mission_is_takeoff_50_m_at_16_degrees_back_and_land_at_home() {
             MavCmd::MAV_CMD_NAV_LAND
         ]
     );
-    assert!(items.iter().all(|i| i.frame == MavFrame::MAV_FRAME_GLOBAL_RELATIVE_ALT_INT));
+    assert!(
+        items
+            .iter()
+            .all(|i| i.frame == MavFrame::MAV_FRAME_GLOBAL_RELATIVE_ALT_INT)
+    );
     assert_eq!(items[1].z, 5.0, "the leg is flown at 5 m");
-    let (n, e) = offset_ne_m(&HOME, f64::from(items[1].x) * 1e-7, f64::from(items[1].y) * 1e-7);
+    let (n, e) = offset_ne_m(
+        &HOME,
+        f64::from(items[1].x) * 1e-7,
+        f64::from(items[1].y) * 1e-7,
+    );
     let dist = n.hypot(e);
     let bearing = e.atan2(n).to_degrees();
     assert!((dist - 50.0).abs() < 0.02, "50 m out: {dist}");
@@ -84,7 +92,11 @@ fn an_upload_answers_each_request_and_ends_with_the_accepted_ack() {
     assert!(t.result().is_none());
     t.on_message(&ack(MavMissionResult::MAV_MISSION_ACCEPTED), 20 * MS);
     assert_eq!(t.result(), Some(&Ok(())));
-    assert_eq!(t.deadline(), None, "a finished transaction waits for nothing");
+    assert_eq!(
+        t.deadline(),
+        None,
+        "a finished transaction waits for nothing"
+    );
 }
 
 #[test]
@@ -92,13 +104,19 @@ fn silence_repeats_the_last_message_then_gives_up_after_the_retries() {
     let (mut t, _) =
         Transaction::upload(TARGET, paper_outdoor_mission(&HOME), 1000 * MS, 2, 0).unwrap();
     assert!(t.tick(999 * MS).is_none(), "not before the timeout");
-    assert!(matches!(t.tick(1000 * MS), Some(MavMessage::MISSION_COUNT(_))));
+    assert!(matches!(
+        t.tick(1000 * MS),
+        Some(MavMessage::MISSION_COUNT(_))
+    ));
     t.on_message(&request(0), 1500 * MS);
     // The item asked for is what is repeated now, with a fresh retry budget.
     assert!(matches!(t.tick(2500 * MS), Some(MavMessage::MISSION_ITEM_INT(i)) if i.seq == 0));
     assert!(matches!(t.tick(3500 * MS), Some(MavMessage::MISSION_ITEM_INT(i)) if i.seq == 0));
     assert!(t.tick(4500 * MS).is_none());
-    assert_eq!(t.result(), Some(&Err(MissionError::Timeout { attempts: 3 })));
+    assert_eq!(
+        t.result(),
+        Some(&Err(MissionError::Timeout { attempts: 3 }))
+    );
 }
 
 #[test]
@@ -123,7 +141,10 @@ fn a_refusing_ack_or_an_out_of_range_request_ends_the_upload_with_the_reason() {
 fn a_clear_is_retried_until_acked() {
     let (mut t, first) = Transaction::clear(TARGET, 100 * MS, 3, 0);
     assert!(matches!(first, MavMessage::MISSION_CLEAR_ALL(_)));
-    assert!(matches!(t.tick(100 * MS), Some(MavMessage::MISSION_CLEAR_ALL(_))));
+    assert!(matches!(
+        t.tick(100 * MS),
+        Some(MavMessage::MISSION_CLEAR_ALL(_))
+    ));
     t.on_message(&ack(MavMissionResult::MAV_MISSION_ACCEPTED), 150 * MS);
     assert_eq!(t.result(), Some(&Ok(())));
 }
@@ -139,7 +160,10 @@ fn the_follower_reports_changes_of_current_and_each_reached_item_once() {
     };
     let reached = |seq| MavMessage::MISSION_ITEM_REACHED(MISSION_ITEM_REACHED_DATA { seq });
     assert_eq!(f.on_message(&cur(0)), vec![Progress::Current(0)]);
-    assert!(f.on_message(&cur(0)).is_empty(), "1 Hz repeats are not news");
+    assert!(
+        f.on_message(&cur(0)).is_empty(),
+        "1 Hz repeats are not news"
+    );
     assert_eq!(f.on_message(&reached(0)), vec![Progress::Reached(0)]);
     assert!(f.on_message(&reached(0)).is_empty());
     assert_eq!(

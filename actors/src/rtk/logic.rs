@@ -121,7 +121,9 @@ impl RelayLogic {
         if !relayed {
             return None;
         }
-        let age = self.last_relayed_ns.map(|t| now.saturating_sub(t) / 1_000_000);
+        let age = self
+            .last_relayed_ns
+            .map(|t| now.saturating_sub(t) / 1_000_000);
         self.last_relayed_ns = Some(now);
         if self.stopped {
             self.stopped = false;
@@ -153,7 +155,11 @@ impl RelayLogic {
         }
         Some(RtkEvent {
             kind: "fix_changed".into(),
-            detail: format!("vehicle fix {} -> {}", fix_name(previous), fix_name(Some(fix_type))),
+            detail: format!(
+                "vehicle fix {} -> {}",
+                fix_name(previous),
+                fix_name(Some(fix_type))
+            ),
             last_correction_age_ms: None,
             vehicle_fix_type: Some(fix_type),
         })

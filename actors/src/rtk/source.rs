@@ -48,7 +48,9 @@ impl SourceError {
     pub fn is_refusal(&self) -> bool {
         matches!(
             self,
-            SourceError::Ntrip(NtripError::WrongMountpoint { .. } | NtripError::BadCredentials { .. })
+            SourceError::Ntrip(
+                NtripError::WrongMountpoint { .. } | NtripError::BadCredentials { .. }
+            )
         )
     }
 }

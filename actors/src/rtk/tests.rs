@@ -54,8 +54,18 @@ fn frames_of_every_size_class_go_out_as_px4_reassembles_them() {
         let f = frame(1077, len);
         let mut out = Vec::new();
         assert!(l.on_bytes(&f, 0, &mut out).is_none());
-        assert_eq!(out.len(), messages, "{} bytes become {messages} messages", f.len());
-        assert_eq!(reassemble(&out), f, "PX4's rules give back the {}-byte frame", f.len());
+        assert_eq!(
+            out.len(),
+            messages,
+            "{} bytes become {messages} messages",
+            f.len()
+        );
+        assert_eq!(
+            reassemble(&out),
+            f,
+            "PX4's rules give back the {}-byte frame",
+            f.len()
+        );
     }
     let s = l.status(0);
     assert_eq!(s.relayed_frames, 5);
@@ -114,7 +124,11 @@ fn garbage_and_a_corrupted_frame_are_counted_and_the_next_frame_still_goes_out()
 #[test]
 fn silence_past_the_limit_is_one_stopped_event_and_the_next_frame_one_resumed_event() {
     let mut l = logic(Vec::new());
-    assert_eq!(l.next_deadline(), None, "nothing to watch before the first frame");
+    assert_eq!(
+        l.next_deadline(),
+        None,
+        "nothing to watch before the first frame"
+    );
     let mut out = Vec::new();
     l.on_bytes(&frame(1005, 13), 1000 * MS, &mut out);
     assert_eq!(l.next_deadline(), Some(6000 * MS));
@@ -134,10 +148,19 @@ fn silence_past_the_limit_is_one_stopped_event_and_the_next_frame_one_resumed_ev
 fn the_vehicle_fix_type_is_followed_and_each_change_reported() {
     let mut l = logic(Vec::new());
     assert_eq!(l.status(0).vehicle_fix, "unknown");
-    assert_eq!(l.on_fix_type(3).unwrap().detail, "vehicle fix unknown -> 3d");
+    assert_eq!(
+        l.on_fix_type(3).unwrap().detail,
+        "vehicle fix unknown -> 3d"
+    );
     assert!(l.on_fix_type(3).is_none(), "no change, no event");
-    assert_eq!(l.on_fix_type(5).unwrap().detail, "vehicle fix 3d -> rtk_float");
-    assert_eq!(l.on_fix_type(6).unwrap().detail, "vehicle fix rtk_float -> rtk_fixed");
+    assert_eq!(
+        l.on_fix_type(5).unwrap().detail,
+        "vehicle fix 3d -> rtk_float"
+    );
+    assert_eq!(
+        l.on_fix_type(6).unwrap().detail,
+        "vehicle fix rtk_float -> rtk_fixed"
+    );
     assert_eq!(l.status(0).vehicle_fix_type, Some(6));
     assert_eq!(fix_name(Some(5)), "rtk_float");
 }
@@ -226,7 +249,11 @@ async fn a_tcp_server_source_relays_each_client_and_survives_its_departure() {
                 other => panic!("only GPS_RTCM_DATA goes out, got {other:?}"),
             }
         }
-        assert_eq!(reassemble(&got), big, "round {round}: the frame arrives whole");
+        assert_eq!(
+            reassemble(&got),
+            big,
+            "round {round}: the frame arrives whole"
+        );
         drop(client);
         next_event(&mut events, "disconnected").await;
     }

@@ -41,10 +41,20 @@ pub const DEFAULT_REPLAY_FRAMES_PER_S: f64 = 5.0;
 /// Where the RTCM3 bytes come from.
 #[derive(Debug, Clone, PartialEq, Eq, Hash)]
 pub enum RtkSource {
-    Serial { path: String, baud: u32 },
-    TcpClient { host: String, port: u16 },
+    Serial {
+        path: String,
+        baud: u32,
+    },
+    TcpClient {
+        host: String,
+        port: u16,
+    },
     TcpServer(SocketAddr),
-    Ntrip { host: String, port: u16, mountpoint: String },
+    Ntrip {
+        host: String,
+        port: u16,
+        mountpoint: String,
+    },
     File(String),
 }
 
@@ -142,9 +152,7 @@ impl FromStr for RtkSource {
             }
             "file" => {
                 if rest.is_empty() {
-                    return Err(RtkSourceError::Empty {
-                        what: "file path",
-                    });
+                    return Err(RtkSourceError::Empty { what: "file path" });
                 }
                 Ok(RtkSource::File(rest.to_owned()))
             }
@@ -289,7 +297,11 @@ impl RtkConfig {
             scope.range(&format!("allow_message_types[{i}]"), n, 1..=4095);
         }
         scope.range("stale_after_ms", self.stale_after_ms, 100..=600_000);
-        scope.range("reconnect_initial_ms", self.reconnect_initial_ms, 10..=60_000);
+        scope.range(
+            "reconnect_initial_ms",
+            self.reconnect_initial_ms,
+            10..=60_000,
+        );
         scope.range("reconnect_max_ms", self.reconnect_max_ms, 10..=600_000);
         if self.reconnect_max_ms < self.reconnect_initial_ms {
             scope.fail(
@@ -300,7 +312,11 @@ impl RtkConfig {
                 ),
             );
         }
-        scope.range("replay_frames_per_s", self.replay_frames_per_s, 0.1..=10_000.0);
+        scope.range(
+            "replay_frames_per_s",
+            self.replay_frames_per_s,
+            0.1..=10_000.0,
+        );
         if self.password.is_some() && self.user.is_none() {
             scope.fail("password", "a password needs a user");
         }
