@@ -3,3 +3,4 @@
 
 mod mavlink_interop;
 mod rtk;
+mod mocap;
