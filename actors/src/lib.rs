@@ -4,6 +4,7 @@
 //! only ways in are its bounded mailbox and bus subscriptions, the only way out is the bus or a
 //! handle. Decision logic lives in sans-IO `step(input, now)` structs beside each actor.
 
+pub mod analyze;
 pub mod battery;
 pub mod bus;
 pub mod clock;
