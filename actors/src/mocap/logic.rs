@@ -275,6 +275,16 @@ impl Compensation {
     }
 }
 
+/// A pose carried forward: where the body is at the time asked for.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Predicted {
+    pub position_ned_m: [f64; 3],
+    pub velocity_ned_m_s: [f64; 3],
+    pub orientation_xyzw: [f64; 4],
+    /// How far the newest pose was carried, ns.
+    pub horizon_ns: u64,
+}
+
 /// The newest pose carried forward in time for local consumers.
 #[derive(Debug, Clone, Default, PartialEq)]
 pub struct Predictor {
@@ -304,17 +314,17 @@ impl Predictor {
     }
 
     /// The pose at `at_ns` (constant velocity, attitude held); `None` before the first pose.
-    pub fn predict(&self, at_ns: u64) -> Option<([f64; 3], [f64; 3], [f64; 4], u64)> {
+    pub fn predict(&self, at_ns: u64) -> Option<Predicted> {
         let (t, p, q) = self.last?;
-        let horizon = at_ns.saturating_sub(t);
-        let dt = horizon as f64 * 1e-9;
+        let horizon_ns = at_ns.saturating_sub(t);
+        let dt = horizon_ns as f64 * 1e-9;
         let v = self.velocity;
-        Some((
-            [p[0] + v[0] * dt, p[1] + v[1] * dt, p[2] + v[2] * dt],
-            v,
-            q,
-            horizon,
-        ))
+        Some(Predicted {
+            position_ned_m: [p[0] + v[0] * dt, p[1] + v[1] * dt, p[2] + v[2] * dt],
+            velocity_ned_m_s: v,
+            orientation_xyzw: q,
+            horizon_ns,
+        })
     }
 }
 
@@ -759,14 +769,14 @@ impl MocapLogic {
         self.last_valid_ns = Some(now);
         self.predictor
             .update(capture_ns, pose.position_ned_m, pose.orientation_xyzw);
-        if let Some((p, v, q, horizon)) = self.predictor.predict(now) {
+        if let Some(p) = self.predictor.predict(now) {
             out.push(Output::Prediction(MocapPrediction {
                 body: self.body_name.clone(),
                 at_ns: now,
-                horizon_ns: horizon,
-                position_ned_m: p,
-                velocity_ned_m_s: v,
-                orientation_xyzw: q,
+                horizon_ns: p.horizon_ns,
+                position_ned_m: p.position_ned_m,
+                velocity_ned_m_s: p.velocity_ned_m_s,
+                orientation_xyzw: p.orientation_xyzw,
             }));
         }
         out.push(Output::Pose(pose));

@@ -522,8 +522,9 @@ fn the_prediction_carries_a_moving_pose_forward_to_now() {
         p.update(t, [t as f64 * 1e-9, 0.0, 0.0], [0.0, 0.0, 0.0, 1.0]);
     }
     let last = 29 * S / 60;
-    let (pos, v, _, horizon) = p.predict(last + 50 * MS).unwrap();
-    assert_eq!(horizon, 50 * MS);
+    let got = p.predict(last + 50 * MS).unwrap();
+    assert_eq!(got.horizon_ns, 50 * MS);
+    let v = got.velocity_ned_m_s;
     assert!((v[0] - 1.0).abs() < 1e-6, "{v:?}");
-    assert!((pos[0] - (last as f64 * 1e-9 + 0.05)).abs() < 1e-6);
+    assert!((got.position_ned_m[0] - (last as f64 * 1e-9 + 0.05)).abs() < 1e-6);
 }
