@@ -4,3 +4,4 @@
 mod mavlink_interop;
 mod rtk;
 mod mocap;
+mod battery;

@@ -677,9 +677,7 @@ async fn an_slcan_adapter_on_a_pty_is_opened_answers_a_host_and_delivers_frames(
         let mut buf = [0u8; 64];
         let n = master.read(&mut buf).await.unwrap();
         got.extend_from_slice(&buf[..n]);
-        eprintln!("DBG got {got:?}");
     }
-    eprintln!("DBG opened");
     assert_eq!(got, b"C\rS6\rO\r", "500 kbit/s is S6");
 
     // The far end opens us as a host would, then sends a frame.
@@ -687,16 +685,13 @@ async fn an_slcan_adapter_on_a_pty_is_opened_answers_a_host_and_delivers_frames(
     let mut bytes = b"C\rS8\rO\r".to_vec();
     slcan::encode_frame(&frame, &mut bytes);
     master.write_all(&bytes).await.unwrap();
-    eprintln!("DBG wrote");
     assert_eq!(t.recv().await.unwrap(), Some(frame));
-    eprintln!("DBG frame");
     // Its three commands were answered before the next read.
     let reader = tokio::spawn(async move {
         let mut got = Vec::new();
         while got.len() < 3 {
             let mut buf = [0u8; 16];
             let n = master.read(&mut buf).await.unwrap();
-            eprintln!("DBG reader {n}");
             got.extend_from_slice(&buf[..n]);
         }
         (got, master)
@@ -707,7 +702,7 @@ async fn an_slcan_adapter_on_a_pty_is_opened_answers_a_host_and_delivers_frames(
     });
     let (answers, mut master) = reader.await.unwrap();
     assert_eq!(answers, b"\r\r\r");
-    master.write_all(b"t12310\r").await.unwrap();
+    master.write_all(b"t123100\r").await.unwrap();
     let (ok, t) = recv.await.unwrap();
     assert!(ok);
     assert_eq!(t.stats().commands_answered, 3);
