@@ -16,6 +16,11 @@
 //! feature that is out (the estimate is still returned: the kernel extrapolates flat, which is
 //! what "outside the hull, tune this parcel instead" warns about).
 //!
+//! Stated error (measured on the shipped database by `sim/tests/gains_database.rs`, each stable
+//! row predicted from all the others): the P gains are within 5 % at the median and within 15 %
+//! for 90 % of the rows (measured 3.5 % and 12 % over 179 rows; the worst, 47 %, are rows at the
+//! grid's edge next to a different module count). I and D follow P, since Tu hardly varies.
+//!
 //! Known limits: the hull is the bounding box of the features, not their convex hull, so a point
 //! inside the box but in an empty corner of it is "inside" with a low confidence rather than
 //! "outside"; only rows whose validation was stable take part.

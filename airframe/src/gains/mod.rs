@@ -23,6 +23,12 @@ pub use store::{GainsDb, SCHEMA_VERSION, StoreError};
 
 use crate::vehicle::AssembledDrone;
 
+/// Where the default database ships in the source tree (`airframe/data/gains.sqlite`, rebuilt by
+/// `parcelgcs db build`).
+pub fn default_database_path() -> std::path::PathBuf {
+    std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("data/gains.sqlite")
+}
+
 /// The features the interpolation works on, from the planner's assembled drone.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Morphology {

@@ -9,6 +9,7 @@
 //! build, parallel and resumable).
 
 pub mod analysis;
+pub mod database;
 pub mod plant;
 pub mod rig;
 pub mod validate;
