@@ -1,6 +1,8 @@
 //! `parcelgcs`: the ground-control daemon's command line. Thin: parses arguments, sets up tracing,
 //! loads the config and hands over to the library crates.
 
+mod analyze;
+mod demo;
 mod logging;
 mod plan;
 mod run;
@@ -37,6 +39,10 @@ enum Command {
     Plan(plan::PlanArgs),
     /// Run the built-in simulated vehicle (a PX4 SITL stand-in) over MAVLink.
     Sim(sim::SimArgs),
+    /// The paper's indoor experiment (Table 2) on the built-in simulator, end to end.
+    Demo(demo::DemoArgs),
+    /// RMSE of Table 2 flights against the setpoint (the paper's method), table, JSON, plots.
+    Analyze(analyze::AnalyzeArgs),
     /// Work with config files.
     Config {
         #[command(subcommand)]
@@ -60,6 +66,20 @@ fn main() -> ExitCode {
             Ok(()) => ExitCode::SUCCESS,
             Err(e) => {
                 eprintln!("parcelgcs plan: {e:#}");
+                ExitCode::from(2)
+            }
+        },
+        Command::Demo(args) => match demo::run(&args) {
+            Ok(()) => ExitCode::SUCCESS,
+            Err(e) => {
+                eprintln!("parcelgcs demo: {e:#}");
+                ExitCode::FAILURE
+            }
+        },
+        Command::Analyze(args) => match analyze::run(&args) {
+            Ok(()) => ExitCode::SUCCESS,
+            Err(e) => {
+                eprintln!("parcelgcs analyze: {e:#}");
                 ExitCode::from(2)
             }
         },
