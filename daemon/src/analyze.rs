@@ -5,7 +5,7 @@
 use std::path::{Path, PathBuf};
 
 use anyhow::Context as _;
-use parcelgcs_actors::analyze::{self, Flight, Report, Source, svg};
+use parcelgcs_actors::analyze::{self, Flight, Report, Source, Window, svg};
 
 #[derive(Debug, clap::Args)]
 pub struct AnalyzeArgs {
@@ -16,6 +16,9 @@ pub struct AnalyzeArgs {
     /// paper) or the motion capture's pose.
     #[arg(long, value_parser = ["vehicle", "mocap"], default_value = "vehicle")]
     pub source: String,
+    /// RMSE over the holds before and after the loop too, not the loop alone.
+    #[arg(long)]
+    pub include_holds: bool,
     /// Write the report as JSON here ("-" for stdout, after the table).
     #[arg(long)]
     pub json: Option<PathBuf>,
@@ -28,6 +31,7 @@ pub struct AnalyzeArgs {
 pub fn analyze_files(
     files: &[PathBuf],
     source: Source,
+    window: Window,
     json: Option<&Path>,
     plots: Option<&Path>,
 ) -> anyhow::Result<Report> {
@@ -35,7 +39,7 @@ pub fn analyze_files(
         .iter()
         .map(|f| Flight::read(f, source))
         .collect::<Result<Vec<_>, _>>()?;
-    let report = analyze::analyze(&flights, source)?;
+    let report = analyze::analyze(&flights, source, window)?;
     print!("{}", report.table());
     if let Some(path) = json {
         let text = serde_json::to_string_pretty(&report)?;
@@ -74,9 +78,15 @@ pub fn run(args: &AnalyzeArgs) -> anyhow::Result<()> {
     } else {
         Source::Vehicle
     };
+    let window = if args.include_holds {
+        Window::WithHolds
+    } else {
+        Window::Loop
+    };
     analyze_files(
         &args.flights,
         source,
+        window,
         args.json.as_deref(),
         args.plots.as_deref(),
     )?;

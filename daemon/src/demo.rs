@@ -16,7 +16,7 @@ use std::sync::Arc;
 use std::time::Duration;
 
 use anyhow::{Context as _, bail};
-use parcelgcs_actors::analyze::Source;
+use parcelgcs_actors::analyze::{Source, Window};
 use parcelgcs_actors::bus::{OffboardEvent, VehicleState};
 use parcelgcs_actors::offboard::logic::OffboardParams;
 use parcelgcs_actors::offboard::preflight::PreflightLimits;
@@ -74,14 +74,13 @@ pub fn run(args: &DemoArgs) -> anyhow::Result<()> {
     let rerun_dir = args.out.join("rerun");
     rt.block_on(fly(drone, &mcap_dir, &rerun_dir))?;
     let files = newest_mcap(&mcap_dir)?;
-    println!(
-        "\nRMSE against the setpoint (aligned at the Lissajous start, take-off and landing trimmed):"
-    );
+    println!("\nRMSE against the setpoint over the Lissajous loop (aligned at its start):");
     let json = args.out.join("report.json");
     let plots = args.out.join("plots");
     crate::analyze::analyze_files(
         std::slice::from_ref(&files),
         Source::Vehicle,
+        Window::Loop,
         Some(&json),
         Some(&plots),
     )?;

@@ -2,10 +2,14 @@
 //! the setpoint, with the paper's method (§IV.C.3), and the plots of its Fig. 11, 12 and 13.
 //!
 //! Method: each flight is aligned on the start of its Lissajous (the first streamed setpoint of
-//! phase `lissajous` is t = 0), take-off and landing are trimmed (only the hold before, the loop
-//! and the hold after are kept, as the paper's Fig. 11 runs from −5 s), and every measured sample
-//! in that window is compared with the setpoint at its time, linearly interpolated between the
-//! streamed points (yaw on the circle). RMSE per axis per flight; over several flights the mean
+//! phase `lissajous` is t = 0), take-off and landing are trimmed, and every measured sample in
+//! the window is compared with the setpoint at its time, linearly interpolated between the
+//! streamed points (yaw on the circle). The RMSE window is the loop itself by default; with
+//! [`Window::WithHolds`] the holds before and after are kept too (the span of the paper's
+//! Fig. 11, from −5 s). The paper does not say which; the loop is the default because the paper
+//! reports a 20 cm Z deviation at the start of the hold that settles within its 5 s, which alone
+//! would make the Z RMSE over the holds about 3.5 cm, not the 1.6 cm it reports. The plots always
+//! show the holds. RMSE per axis per flight; over several flights the mean
 //! and the sample standard deviation (n − 1; zero for a single flight), Fig. 12's bars and
 //! whiskers.
 //!
@@ -24,6 +28,16 @@ use std::f64::consts::{PI, TAU};
 use std::path::Path;
 
 use serde::Serialize;
+
+/// Which part of the flight the RMSE covers.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum Window {
+    /// The Lissajous loop (the default).
+    #[default]
+    Loop,
+    /// The hold before, the loop and the hold after.
+    WithHolds,
+}
 
 /// Which measurement is compared with the setpoint.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -95,6 +109,8 @@ pub struct Stat {
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct Report {
     pub source: &'static str,
+    /// "loop" or "with_holds".
+    pub window: &'static str,
     pub flights: Vec<FlightResult>,
     pub x_m: Stat,
     pub y_m: Stat,
@@ -268,9 +284,23 @@ impl Flight {
         Some((p, wrap_pi(a.yaw_rad + u * wrap_pi(b.yaw_rad - a.yaw_rad))))
     }
 
-    /// This flight's RMSE.
+    /// This flight's RMSE over the loop.
     pub fn rmse(&self) -> Result<FlightResult, AnalyzeError> {
-        let (start, from, to) = self.window()?;
+        self.rmse_over(Window::Loop)
+    }
+
+    /// This flight's RMSE over `window`.
+    pub fn rmse_over(&self, window: Window) -> Result<FlightResult, AnalyzeError> {
+        let (start, mut from, mut to) = self.window()?;
+        if window == Window::Loop {
+            from = start;
+            to = self
+                .setpoints
+                .iter()
+                .rev()
+                .find(|s| s.phase == "lissajous")
+                .map_or(start, |s| s.t_s);
+        }
         let inside = |t: f64| t >= from && t <= to;
         let mut sq = [0.0f64; 3];
         let mut n = 0usize;
@@ -334,18 +364,22 @@ fn stat(v: impl Iterator<Item = f64> + Clone) -> Stat {
 }
 
 /// Analyses several flights.
-pub fn analyze(flights: &[Flight], source: Source) -> Result<Report, AnalyzeError> {
+pub fn analyze(flights: &[Flight], source: Source, window: Window) -> Result<Report, AnalyzeError> {
     if flights.is_empty() {
         return Err(AnalyzeError::NoFlights);
     }
     let results = flights
         .iter()
-        .map(Flight::rmse)
+        .map(|f| f.rmse_over(window))
         .collect::<Result<Vec<_>, _>>()?;
     Ok(Report {
         source: match source {
             Source::Vehicle => "vehicle",
             Source::Mocap => "mocap",
+        },
+        window: match window {
+            Window::Loop => "loop",
+            Window::WithHolds => "with_holds",
         },
         x_m: stat(results.iter().map(|r| r.rmse_x_m)),
         y_m: stat(results.iter().map(|r| r.rmse_y_m)),

@@ -77,13 +77,20 @@ fn analyze_reproduces_the_rmse_of_a_synthetic_log_with_a_known_offset_exactly() 
     assert!((r.rmse_y_m - 0.04).abs() < 1e-9, "{r:?}");
     assert!((r.rmse_z_m - 0.012).abs() < 1e-9, "{r:?}");
     assert!((r.rmse_yaw_rad - 0.05).abs() < 1e-9, "{r:?}");
-    // Aligned on the Lissajous start, from the hold before to the end of the hold after.
+    // Aligned on the Lissajous start; the loop alone by default: 40 s at 50 Hz.
     assert!(
-        (r.window_s[0] + 5.0).abs() < 1e-6 && (r.window_s[1] - 45.0).abs() < 0.03,
+        r.window_s[0].abs() < 1e-9 && (r.window_s[1] - 40.0).abs() < 0.03,
         "{r:?}"
     );
-    // 5 + 40 + 5 s at 50 Hz: take-off and landing trimmed.
-    assert_eq!(r.position_samples, 2500);
+    assert_eq!(r.position_samples, 2000);
+    // With the holds: 5 + 40 + 5 s, take-off and landing still trimmed.
+    let h = flight.rmse_over(Window::WithHolds).unwrap();
+    assert!(
+        (h.window_s[0] + 5.0).abs() < 1e-6 && (h.window_s[1] - 45.0).abs() < 0.03,
+        "{h:?}"
+    );
+    assert_eq!(h.position_samples, 2500);
+    assert!((h.rmse_z_m - 0.012).abs() < 1e-9, "{h:?}");
 }
 
 #[test]
@@ -92,7 +99,7 @@ fn mean_and_std_over_flights_follow_the_sample_statistics() {
         Flight::from_mcap("a", &synthetic_mcap([0.02, 0.0, 0.0, 0.0]), Source::Vehicle).unwrap();
     let b =
         Flight::from_mcap("b", &synthetic_mcap([0.04, 0.0, 0.0, 0.0]), Source::Vehicle).unwrap();
-    let rep = analyze(&[a, b], Source::Vehicle).unwrap();
+    let rep = analyze(&[a, b], Source::Vehicle, Window::Loop).unwrap();
     assert!((rep.x_m.mean - 0.03).abs() < 1e-9);
     assert!(
         (rep.x_m.std - 0.02f64.hypot(0.0) / 2f64.sqrt()).abs() < 1e-9,
@@ -143,7 +150,7 @@ fn the_plots_are_svg_with_a_trace_per_flight_and_the_setpoint() {
     assert_eq!(f11.matches("<polyline").count(), 9);
     let f13 = svg::fig13(&flights, "Fig. 13");
     assert_eq!(f13.matches("<polyline").count(), 3);
-    let rep = analyze(&flights, Source::Vehicle).unwrap();
+    let rep = analyze(&flights, Source::Vehicle, Window::Loop).unwrap();
     let f12 = svg::fig12(&rep, "Fig. 12");
     assert_eq!(f12.matches("<path").count(), 4, "four whiskers");
 }
