@@ -454,39 +454,11 @@ pub const MOCAP_FRAME_ID: &str = "mocap_ned";
 impl LogJson for MocapPose {
     /// Foxglove's `foxglove.PoseInFrame`: timestamp, frame_id, pose {position, orientation}.
     fn schema_name() -> &'static str {
-        "foxglove.PoseInFrame"
+        crate::mcap_log::foxglove::POSE_SCHEMA_NAME
     }
+    /// The same schema text as the MCAP logger's derived `/vehicle/pose`, so a file holds it once.
     fn json_schema() -> String {
-        let vec3 = serde_json::json!({
-            "type": "object",
-            "properties": { "x": { "type": "number" }, "y": { "type": "number" },
-                            "z": { "type": "number" } }
-        });
-        serde_json::json!({
-            "title": "foxglove.PoseInFrame",
-            "description": "A timestamped pose for an object or reference frame in 3D space",
-            "type": "object",
-            "properties": {
-                "timestamp": {
-                    "type": "object",
-                    "properties": { "sec": { "type": "integer", "minimum": 0 },
-                                    "nsec": { "type": "integer", "minimum": 0, "maximum": 999999999 } }
-                },
-                "frame_id": { "type": "string" },
-                "pose": {
-                    "type": "object",
-                    "properties": {
-                        "position": vec3,
-                        "orientation": {
-                            "type": "object",
-                            "properties": { "x": { "type": "number" }, "y": { "type": "number" },
-                                            "z": { "type": "number" }, "w": { "type": "number" } }
-                        }
-                    }
-                }
-            }
-        })
-        .to_string()
+        crate::mcap_log::foxglove::pose_schema()
     }
     /// Stamped with the capture time: the message's wall stamp (its arrival) minus the latency.
     fn log_json(&self, wall_ns: u64) -> serde_json::Value {

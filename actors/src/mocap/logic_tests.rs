@@ -528,3 +528,28 @@ fn the_prediction_carries_a_moving_pose_forward_to_now() {
     assert!((v[0] - 1.0).abs() < 1e-6, "{v:?}");
     assert!((got.position_ned_m[0] - (last as f64 * 1e-9 + 0.05)).abs() < 1e-6);
 }
+
+#[test]
+fn a_pose_logs_as_foxglove_pose_in_frame_stamped_at_its_capture() {
+    use crate::bus::LogJson;
+    let pose = MocapPose {
+        body: "parcel".into(),
+        body_id: 7,
+        frame_number: 3,
+        capture_ns: 0,
+        latency_ns: 50 * MS,
+        position_ned_m: [1.0, 2.0, -3.0],
+        orientation_xyzw: [0.0, 0.0, 0.6, 0.8],
+        mean_error_m: 0.0,
+    };
+    assert_eq!(MocapPose::schema_name(), "foxglove.PoseInFrame");
+    // Published (arrived) at wall time 10.030 s: captured 50 ms earlier.
+    let j = pose.log_json(10 * S + 30 * MS);
+    assert_eq!(j["timestamp"]["sec"], 9);
+    assert_eq!(j["timestamp"]["nsec"], 980_000_000);
+    assert_eq!(j["frame_id"], "mocap_ned");
+    assert_eq!(j["pose"]["position"]["z"], -3.0);
+    assert_eq!(j["pose"]["orientation"]["w"], 0.8);
+    let schema: serde_json::Value = serde_json::from_str(&MocapPose::json_schema()).unwrap();
+    assert_eq!(schema["title"], "foxglove.PoseInFrame");
+}
