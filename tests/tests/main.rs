@@ -5,3 +5,4 @@ mod mavlink_interop;
 mod rtk;
 mod mocap;
 mod battery;
+mod offboard;
