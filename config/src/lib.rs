@@ -39,6 +39,7 @@ pub use sections::{
     RouteConfig, RtkConfig, RtkSource, RtkSourceError, SigningConfig, SigningKeyError, Stamping,
     SupervisorConfig, UpAxis, VehicleConfig,
 };
+pub use sections::{OffboardAbort, OffboardConfig, OffboardEngage};
 
 use check::Scope;
 use source::Source;
@@ -71,6 +72,9 @@ pub struct Config {
     /// `[rtk]`: no RTK correction relay when absent.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub rtk: Option<RtkConfig>,
+    /// `[offboard]`: no offboard actor when absent.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub offboard: Option<OffboardConfig>,
 }
 
 /// Values put in for required keys that are missing, only so that the rest of their section
@@ -154,6 +158,9 @@ impl Config {
         }
         if let Some(rtk) = &self.rtk {
             rtk.validate(&mut Scope::new("rtk", &mut out));
+        }
+        if let Some(offboard) = &self.offboard {
+            offboard.validate(&mut Scope::new("offboard", &mut out));
         }
         self.validate_claims(&mut out);
         out

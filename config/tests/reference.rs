@@ -14,7 +14,8 @@ use std::path::PathBuf;
 
 use parcelgcs_config::{
     BatteryAction, BatteryConfig, BatteryModuleConfig, Compression, Config, DaemonConfig,
-    McapConfig, MocapConfig, MocapMode, OdometryFrame, RerunConfig, RouteConfig, RtkConfig, SigningConfig,
+    McapConfig, MocapConfig, MocapMode, OdometryFrame, OffboardAbort, OffboardConfig,
+    OffboardEngage, RerunConfig, RouteConfig, RtkConfig, SigningConfig,
     Stamping, SupervisorConfig, UpAxis, VehicleConfig, parse,
 };
 use toml::Value;
@@ -141,6 +142,30 @@ fn fully_populated() -> Config {
             reconnect_max_ms: 10000,
             replay_frames_per_s: 10.0,
         }),
+        offboard: Some(OffboardConfig {
+            rate_hz: 100.0,
+            warmup_ms: 2000,
+            engage: OffboardEngage::RcSwitch,
+            engage_timeout_ms: 30000,
+            on_abort: OffboardAbort::Hold,
+            altitude_m: 1.5,
+            takeoff_s: 6.0,
+            hold_before_s: 4.0,
+            lissajous_s: 30.0,
+            hold_after_s: 3.0,
+            land_s: 7.0,
+            amplitude_north_m: 1.5,
+            amplitude_east_m: 0.8,
+            amplitude_down_m: 0.3,
+            ramp_s: 3.0,
+            fence_north_m: 2.0,
+            fence_east_m: 1.2,
+            fence_ceiling_m: 3.0,
+            mocap_min_rate_hz: 50.0,
+            estimator_tolerance_m: 0.05,
+            battery_min_pct: 60,
+            preflight_skip: vec!["batteries".into()],
+        }),
     }
 }
 
@@ -163,6 +188,7 @@ belt = 1
 rigid_body = \"parcel\"
 [rtk]
 source = \"tcp:127.0.0.1:5000\"
+[offboard]
 ";
 
 fn to_value(config: &Config) -> Value {

@@ -10,6 +10,7 @@ pub mod battery;
 pub mod daemon;
 pub mod mcap;
 pub mod mocap;
+pub mod offboard;
 pub mod rerun;
 pub mod route;
 pub mod rtk;
@@ -20,6 +21,7 @@ pub use battery::{BatteryAction, BatteryConfig, BatteryModuleConfig, CanAddress,
 pub use daemon::DaemonConfig;
 pub use mcap::{Compression, McapConfig};
 pub use mocap::{BodySelector, MocapConfig, MocapMode, OdometryFrame, Stamping, UpAxis};
+pub use offboard::{OffboardAbort, OffboardConfig, OffboardEngage};
 pub use rerun::RerunConfig;
 pub use route::RouteConfig;
 pub use rtk::{RtkConfig, RtkSource, RtkSourceError};
