@@ -256,15 +256,24 @@ mod tests {
     fn check(plant: &mut LinearPlant, cfg: &SearchConfig) {
         let (ku_true, tu_true) = plant.ultimate().unwrap();
         let u = find_ultimate_gain(plant, cfg).unwrap();
+        // The acceptance is 5 %; the search does better than 1 % (measured 0.25 % and 0.05 %).
         let err = (u.ku / ku_true - 1.0).abs();
         assert!(
-            err < 0.05,
+            err < 0.01,
             "ku {} vs analytic {ku_true} ({:.2} %)",
             u.ku,
             err * 100.0
         );
         let terr = (u.tu_s / tu_true - 1.0).abs();
-        assert!(terr < 0.05, "tu {} vs analytic {tu_true}", u.tu_s);
+        // Shown with --nocapture: the figures the report quotes.
+        println!(
+            "ku {:.5} vs analytic {ku_true:.5} ({:+.3} %), tu {:.5} vs {tu_true:.5}, {} trials",
+            u.ku,
+            (u.ku / ku_true - 1.0) * 100.0,
+            u.tu_s,
+            u.trials.len()
+        );
+        assert!(terr < 0.01, "tu {} vs analytic {tu_true}", u.tu_s);
         assert_eq!(u.trials[0].kp, 0.0, "the search starts at kp = 0");
     }
 
