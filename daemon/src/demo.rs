@@ -18,15 +18,13 @@ use std::time::Duration;
 use anyhow::{Context as _, bail};
 use parcelgcs_actors::analyze::{Source, Window};
 use parcelgcs_actors::bus::{OffboardEvent, VehicleState};
-use parcelgcs_actors::offboard::logic::OffboardParams;
-use parcelgcs_actors::offboard::preflight::PreflightLimits;
 use parcelgcs_actors::offboard::{OffboardActor, OffboardSettings};
 use parcelgcs_actors::supervisor::{Backoff, Restart, Stage, Supervisor};
 use parcelgcs_actors::vehicle::VehicleLink;
 use parcelgcs_actors::{Bus, BusCapacity, Clock};
-use parcelgcs_airframe::trajectory::{Geofence, Table2, Trajectory};
+use parcelgcs_airframe::trajectory::Trajectory;
 use parcelgcs_airframe::{Catalog, PlanSettings, Platform, plan};
-use parcelgcs_config::{Config, MavAddress, VehicleConfig};
+use parcelgcs_config::{Config, MavAddress, OffboardConfig, VehicleConfig};
 use parcelgcs_sim::sitl::{ServeOptions, SitlConfig, serve};
 
 #[derive(Debug, clap::Args)]
@@ -37,16 +35,6 @@ pub struct DemoArgs {
     /// Where the recordings, report and plots go.
     #[arg(long, default_value = "demo-out")]
     pub out: PathBuf,
-}
-
-/// The indoor arena's fence around the Table 2 flight: the 4 × 2 × 2 m loop box plus 0.5 m, from
-/// 0.3 m below the floor (take-off from the ground) to 3.5 m up. A choice; the paper gives the
-/// loop's volume only.
-fn arena() -> Geofence {
-    Geofence {
-        min_ned_m: [-2.5, -1.5, -3.5],
-        max_ned_m: [2.5, 1.5, 0.3],
-    }
 }
 
 pub fn run(args: &DemoArgs) -> anyhow::Result<()> {
@@ -150,20 +138,16 @@ async fn fly(
         async move { link.run(ctx).await }
     });
 
-    let traj = Trajectory::new(Table2::default()).context("the Table 2 trajectory")?;
-    let settings = OffboardSettings {
-        params: OffboardParams::default(),
-        geofence: arena(),
-        limits: PreflightLimits {
-            skip: ["mocap", "estimator", "batteries", "params"]
-                .map(String::from)
-                .to_vec(),
-            ..PreflightLimits::default()
-        },
-        expected_params: Vec::new(),
-        modules_expected: 0,
-        param_wait: Duration::from_secs(2),
+    // The `[offboard]` defaults (the paper's Table 2); the items whose sources the demo does
+    // not run are skipped by name and reported as skipped.
+    let offboard_cfg = OffboardConfig {
+        preflight_skip: ["mocap", "estimator", "batteries", "params"]
+            .map(String::from)
+            .to_vec(),
+        ..OffboardConfig::default()
     };
+    let (settings, table2) = OffboardSettings::from_config(&offboard_cfg);
+    let traj = Trajectory::new(table2).context("the Table 2 trajectory")?;
     let (actor, offboard) = OffboardActor::new(settings, traj, vehicle);
     let mut slot = Some(actor);
     let mut events = bus.subscribe::<OffboardEvent>();

@@ -19,7 +19,8 @@ pub mod preflight;
 use std::collections::BTreeMap;
 use std::time::Duration;
 
-use parcelgcs_airframe::trajectory::{Geofence, Setpoint, Trajectory};
+use parcelgcs_airframe::trajectory::{Geofence, Setpoint, Table2, Trajectory};
+use parcelgcs_config::{OffboardAbort, OffboardConfig, OffboardEngage};
 use parcelgcs_protocols::mav::common::{
     self, MavCmd, MavFrame, MavMessage, PositionTargetTypemask,
 };
@@ -88,6 +89,61 @@ pub struct OffboardSettings {
     /// How long a start waits for the PARAM_VALUE answers before judging the parameters.
     pub param_wait: Duration,
 }
+
+impl OffboardSettings {
+    /// The settings and the Table 2 parameters an `[offboard]` section asks for (the start at
+    /// the local origin, heading North; the plan's parameters and module count are the caller's).
+    pub fn from_config(c: &OffboardConfig) -> (Self, Table2) {
+        let params = OffboardParams {
+            rate_hz: c.rate_hz,
+            warmup_s: c.warmup_ms as f64 / 1000.0,
+            engage: match c.engage {
+                OffboardEngage::Command => logic::Engage::Command,
+                OffboardEngage::RcSwitch => logic::Engage::RcSwitch,
+            },
+            engage_timeout_s: c.engage_timeout_ms as f64 / 1000.0,
+            on_abort: match c.on_abort {
+                OffboardAbort::Hold => logic::AbortAction::Hold,
+                OffboardAbort::Land => logic::AbortAction::Land,
+            },
+        };
+        let table2 = Table2 {
+            altitude_m: c.altitude_m,
+            takeoff_s: c.takeoff_s,
+            hold_before_s: c.hold_before_s,
+            lissajous_s: c.lissajous_s,
+            hold_after_s: c.hold_after_s,
+            land_s: c.land_s,
+            amplitude_m: [c.amplitude_north_m, c.amplitude_east_m, c.amplitude_down_m],
+            ramp_s: c.ramp_s,
+            ..Table2::default()
+        };
+        // The fence reaches a little below the start so the take-off point itself is inside.
+        let geofence = Geofence {
+            min_ned_m: [-c.fence_north_m, -c.fence_east_m, -c.fence_ceiling_m],
+            max_ned_m: [c.fence_north_m, c.fence_east_m, FENCE_FLOOR_MARGIN_M],
+        };
+        let limits = PreflightLimits {
+            mocap_min_rate_hz: c.mocap_min_rate_hz,
+            estimator_tolerance_m: c.estimator_tolerance_m,
+            battery_min_pct: c.battery_min_pct,
+            skip: c.preflight_skip.clone(),
+            ..PreflightLimits::default()
+        };
+        let settings = Self {
+            params,
+            geofence,
+            limits,
+            expected_params: Vec::new(),
+            modules_expected: 0,
+            param_wait: Duration::from_secs(2),
+        };
+        (settings, table2)
+    }
+}
+
+/// How far below the start the fence reaches: 0.3 m, room for the estimate's noise on the ground.
+const FENCE_FLOOR_MARGIN_M: f64 = 0.3;
 
 /// The actor.
 #[derive(Debug)]
