@@ -8,7 +8,7 @@ use std::path::PathBuf;
 
 use anyhow::{Context, bail};
 use parcelgcs_airframe::{AssembledDrone, Catalog, Parcel, PlanSettings, Platform, plan};
-use parcelgcs_sim::params::ParamStore;
+use parcelgcs_sim::params::{ParamStore, ParamValue};
 use parcelgcs_sim::tune::validate::{Validation, ValidationConfig, validate};
 use parcelgcs_sim::tune::zn::{SearchConfig, ZnRule};
 use parcelgcs_sim::tune::{DroneTune, tune_drone};
@@ -124,7 +124,8 @@ pub struct TuneArgs {
     /// Skip the validation flight in the full simulator.
     #[arg(long)]
     pub no_validate: bool,
-    /// Write the gains as a QGroundControl parameter file (.params) here.
+    /// Write the gains and the control-allocation geometry as a QGroundControl parameter file
+    /// (.params) here.
     #[arg(long)]
     pub params_out: Option<PathBuf>,
     /// Print JSON instead of the table.
@@ -162,24 +163,39 @@ fn report_json(t: &DroneTune, v: Option<&Validation>) -> serde_json::Value {
     })
 }
 
-/// QGC's parameter file: `vehicle-id component-id name value type` per line, tab-separated,
-/// type 9 = MAV_PARAM_TYPE_REAL32.
-pub fn qgc_params(t: &DroneTune) -> String {
+/// QGC's parameter file (`.params`): `vehicle-id component-id name value type` per line,
+/// tab-separated, type 9 = MAV_PARAM_TYPE_REAL32, 6 = MAV_PARAM_TYPE_INT32. It holds what the
+/// vehicle needs for this parcel: the tuned roll/pitch rate gains and the control-allocation
+/// geometry (`CA_*`); everything else stays at the vehicle's values.
+pub fn qgc_params(t: &DroneTune, drone: &AssembledDrone) -> anyhow::Result<String> {
+    let store = t.params(drone).context("building the parameter set")?;
     let mut s = String::from(
-        "# Onboard parameters for Vehicle 1\n#\n# Vehicle-Id Component-Id Name Value Type\n",
+        "# Onboard parameters for Vehicle 1\n#\n# Vehicle-Id\tComponent-Id\tName\tValue\tType\n",
     );
-    for (prefix, a) in [("MC_ROLLRATE", &t.roll), ("MC_PITCHRATE", &t.pitch)] {
-        for (suffix, v) in [
-            ("P", a.gains.p),
-            ("I", a.gains.i),
-            ("D", a.gains.d),
-            ("K", 1.0),
-        ] {
-            // PX4 stores floats as f32; print what the vehicle will hold.
-            s.push_str(&format!("1\t1\t{prefix}_{suffix}\t{}\t9\n", v as f32));
+    let wanted = |name: &str| {
+        name.starts_with("CA_")
+            || ["MC_ROLLRATE_", "MC_PITCHRATE_"].iter().any(|p| {
+                name.starts_with(p)
+                    && ["P", "I", "D", "K"]
+                        .iter()
+                        .any(|x| name == format!("{p}{x}"))
+            })
+    };
+    let rotors = drone.rotors.len();
+    for p in store.iter().filter(|p| wanted(&p.name)) {
+        // Only the geometry of the rotors this drone has (CA_ROTORn with n < count).
+        if let Some(rest) = p.name.strip_prefix("CA_ROTOR") {
+            let idx: String = rest.chars().take_while(|c| c.is_ascii_digit()).collect();
+            if idx.parse::<usize>().is_ok_and(|i| i >= rotors) {
+                continue;
+            }
+        }
+        match p.value {
+            ParamValue::Float(v) => s.push_str(&format!("1\t1\t{}\t{v}\t9\n", p.name)),
+            ParamValue::Int32(v) => s.push_str(&format!("1\t1\t{}\t{v}\t6\n", p.name)),
         }
     }
-    s
+    Ok(s)
 }
 
 pub fn run(args: &TuneArgs) -> anyhow::Result<()> {
@@ -200,7 +216,7 @@ pub fn run(args: &TuneArgs) -> anyhow::Result<()> {
         )
     };
     if let Some(path) = &args.params_out {
-        std::fs::write(path, qgc_params(&tune))
+        std::fs::write(path, qgc_params(&tune, &drone)?)
             .with_context(|| format!("writing {}", path.display()))?;
     }
     if args.json {
