@@ -423,3 +423,6 @@ fn param_request(name: &str, target_system: u8) -> MavMessage {
         param_id: name.into(),
     })
 }
+
+#[cfg(test)]
+mod tests;
