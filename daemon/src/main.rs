@@ -2,11 +2,13 @@
 //! loads the config and hands over to the library crates.
 
 mod analyze;
+mod db;
 mod demo;
 mod logging;
 mod plan;
 mod run;
 mod sim;
+mod tune;
 mod wiring;
 
 use std::path::PathBuf;
@@ -37,6 +39,10 @@ enum Command {
     },
     /// Propose the module layout for a parcel and write every file the vehicle needs.
     Plan(plan::PlanArgs),
+    /// Tune the roll and pitch rate controllers of one parcel by Ziegler–Nichols in simulation.
+    Tune(tune::TuneArgs),
+    /// Build or query the gains database.
+    Db(db::DbArgs),
     /// Run the built-in simulated vehicle (a PX4 SITL stand-in) over MAVLink.
     Sim(sim::SimArgs),
     /// The paper's indoor experiment (Table 2) on the built-in simulator, end to end.
@@ -81,6 +87,20 @@ fn main() -> ExitCode {
             Err(e) => {
                 eprintln!("parcelgcs analyze: {e:#}");
                 ExitCode::from(2)
+            }
+        },
+        Command::Tune(args) => match tune::run(&args) {
+            Ok(()) => ExitCode::SUCCESS,
+            Err(e) => {
+                eprintln!("parcelgcs tune: {e:#}");
+                ExitCode::FAILURE
+            }
+        },
+        Command::Db(args) => match db::run(&args) {
+            Ok(()) => ExitCode::SUCCESS,
+            Err(e) => {
+                eprintln!("parcelgcs db: {e:#}");
+                ExitCode::FAILURE
             }
         },
         Command::Sim(args) => match sim::run(&args) {
