@@ -54,13 +54,19 @@ fn telemetry_mix() -> Vec<Vec<u8>> {
             relative_alt: 2000,
             ..Default::default()
         }),
-        MavMessage::SYS_STATUS(SYS_STATUS_DATA { voltage_battery: 16000, ..Default::default() }),
+        MavMessage::SYS_STATUS(SYS_STATUS_DATA {
+            voltage_battery: 16000,
+            ..Default::default()
+        }),
     ];
     msgs.iter().map(|m| enc.encode(m, 0)).collect()
 }
 
 fn in_process(frames: u64) -> (u64, f64) {
-    let rt = tokio::runtime::Builder::new_current_thread().enable_all().build().unwrap();
+    let rt = tokio::runtime::Builder::new_current_thread()
+        .enable_all()
+        .build()
+        .unwrap();
     rt.block_on(async {
         let bus = Bus::new(Clock::new(), BusCapacity::default());
         let mut all = bus.subscribe_all();
@@ -97,9 +103,19 @@ fn in_process(frames: u64) -> (u64, f64) {
 /// Offers `frames` datagrams at `rate` per second (bursts of 20, paced), returns what reached the
 /// bus.
 fn udp_loopback(frames: u64, rate: u64) -> (u64, u64, f64) {
-    let rt = tokio::runtime::Builder::new_multi_thread().worker_threads(2).enable_all().build().unwrap();
+    let rt = tokio::runtime::Builder::new_multi_thread()
+        .worker_threads(2)
+        .enable_all()
+        .build()
+        .unwrap();
     rt.block_on(async {
-        let bus = Bus::new(Clock::new(), BusCapacity { per_topic: 1 << 16, firehose: 1 << 10 });
+        let bus = Bus::new(
+            Clock::new(),
+            BusCapacity {
+                per_topic: 1 << 16,
+                firehose: 1 << 10,
+            },
+        );
         let mut cfg = VehicleConfig::new(MavAddress::UdpIn(([127, 0, 0, 1], 0).into()));
         cfg.timesync_rate_hz = 0.0;
         let (link, handle) = VehicleLink::new(cfg, Vec::new());
@@ -146,9 +162,16 @@ fn main() {
     println!("| path | frames | seconds | frames/s |");
     println!("|---|---|---|---|");
     let (published, secs) = in_process(n);
-    println!("| in-process decode + publish | {n} | {secs:.3} | {:.0} |", n as f64 / secs);
+    println!(
+        "| in-process decode + publish | {n} | {secs:.3} | {:.0} |",
+        n as f64 / secs
+    );
     assert!(published > 0);
-    let rates: &[u64] = if full { &[1_000, 10_000, 50_000, 100_000, 200_000] } else { &[1_000] };
+    let rates: &[u64] = if full {
+        &[1_000, 10_000, 50_000, 100_000, 200_000]
+    } else {
+        &[1_000]
+    };
     for &rate in rates {
         let m = if full { rate * 3 } else { 200 };
         let (sent, got, secs) = udp_loopback(m, rate);

@@ -22,7 +22,10 @@ impl Clock {
             .duration_since(UNIX_EPOCH)
             .map(|d| d.as_nanos() as u64)
             .unwrap_or(0);
-        Self { start: Instant::now(), start_wall_ns }
+        Self {
+            start: Instant::now(),
+            start_wall_ns,
+        }
     }
 
     /// Monotonic nanoseconds since start.

@@ -23,7 +23,10 @@ pub struct BusLogLayer {
 
 impl BusLogLayer {
     pub fn new(min_level: Level) -> Self {
-        Self { bus: Arc::new(OnceLock::new()), min_level }
+        Self {
+            bus: Arc::new(OnceLock::new()),
+            min_level,
+        }
     }
 
     /// Starts forwarding to `bus` (the first call wins).

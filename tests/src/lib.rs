@@ -15,7 +15,10 @@ use tokio::process::{Child, ChildStdin, ChildStdout, Command};
 
 /// The workspace root.
 pub fn root() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).parent().unwrap().to_path_buf()
+    Path::new(env!("CARGO_MANIFEST_DIR"))
+        .parent()
+        .unwrap()
+        .to_path_buf()
 }
 
 /// The venv's interpreter (`PARCELGCS_PYTHON` overrides); the venv is made by
@@ -25,7 +28,11 @@ pub fn python() -> PathBuf {
         return PathBuf::from(p);
     }
     let p = root().join(".venv/bin/python");
-    assert!(p.exists(), "interop peers missing: run tests/python/setup.sh ({})", p.display());
+    assert!(
+        p.exists(),
+        "interop peers missing: run tests/python/setup.sh ({})",
+        p.display()
+    );
     p
 }
 
@@ -56,7 +63,12 @@ impl Peer {
             .expect("spawn python peer");
         let stdin = child.stdin.take();
         let lines = BufReader::new(child.stdout.take().unwrap()).lines();
-        Self { child, stdin, lines, seen: Vec::new() }
+        Self {
+            child,
+            stdin,
+            lines,
+            seen: Vec::new(),
+        }
     }
 
     /// The next JSON line.
@@ -87,7 +99,10 @@ impl Peer {
     /// Writes a line to the peer's stdin.
     pub async fn say(&mut self, line: &str) {
         if let Some(stdin) = self.stdin.as_mut() {
-            stdin.write_all(format!("{line}\n").as_bytes()).await.unwrap();
+            stdin
+                .write_all(format!("{line}\n").as_bytes())
+                .await
+                .unwrap();
         }
     }
 

@@ -23,27 +23,48 @@ async fn a_typed_subscriber_receives_what_is_published_with_its_stamp() {
     let got = sub.recv().await.unwrap();
     assert_eq!(got.msg.mode, "POSCTL");
     assert_eq!(got.stamp_ns, stamp);
-    assert!(stamp >= 5_000_000, "the stamp follows the (paused) tokio clock");
+    assert!(
+        stamp >= 5_000_000,
+        "the stamp follows the (paused) tokio clock"
+    );
 }
 
 #[tokio::test]
 async fn topics_are_separate_channels() {
     let bus = Bus::new(Clock::new(), BusCapacity::default());
     let mut states = bus.subscribe::<VehicleState>();
-    bus.publish(StatusText { severity: 6, text: "hello".into() });
-    assert!(states.try_recv().is_none(), "a status text must not reach the state channel");
+    bus.publish(StatusText {
+        severity: 6,
+        text: "hello".into(),
+    });
+    assert!(
+        states.try_recv().is_none(),
+        "a status text must not reach the state channel"
+    );
 }
 
 #[tokio::test]
 async fn a_lagging_subscriber_loses_the_oldest_and_counts_them_while_publish_never_waits() {
-    let bus = Bus::new(Clock::new(), BusCapacity { per_topic: 4, firehose: 4 });
+    let bus = Bus::new(
+        Clock::new(),
+        BusCapacity {
+            per_topic: 4,
+            firehose: 4,
+        },
+    );
     let mut sub = bus.subscribe::<StatusText>();
     let mut all = bus.subscribe_all();
     for i in 0..10 {
-        bus.publish(StatusText { severity: 6, text: format!("{i}") });
+        bus.publish(StatusText {
+            severity: 6,
+            text: format!("{i}"),
+        });
     }
     let first = sub.recv().await.unwrap();
-    assert_eq!(first.msg.text, "6", "the 6 oldest of 10 were dropped with capacity 4");
+    assert_eq!(
+        first.msg.text, "6",
+        "the 6 oldest of 10 were dropped with capacity 4"
+    );
     assert_eq!(sub.lagged(), 6);
     let first_all = all.recv().await.unwrap();
     assert_eq!(first_all.topic(), "/vehicle/status_text");

@@ -126,7 +126,10 @@ pub struct Supervisor {
 impl std::fmt::Debug for Supervisor {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         f.debug_struct("Supervisor")
-            .field("actors", &self.entries.iter().map(|e| e.name).collect::<Vec<_>>())
+            .field(
+                "actors",
+                &self.entries.iter().map(|e| e.name).collect::<Vec<_>>(),
+            )
             .finish_non_exhaustive()
     }
 }
@@ -175,7 +178,11 @@ impl Supervisor {
     {
         let factory: Factory = Box::new(move |ctx| Box::pin(factory(ctx)));
         let running = Arc::new(AtomicBool::new(true));
-        self.entries.push(Entry { name, stage, running: running.clone() });
+        self.entries.push(Entry {
+            name,
+            stage,
+            running: running.clone(),
+        });
         let token = self.stage_tokens[stage as usize].clone();
         let run = supervise(
             name,
@@ -207,7 +214,10 @@ impl Supervisor {
             // A stage reached after the deadline (an earlier one overran) still gets a tenth of
             // it: the loggers must have their moment to finalize the files.
             let stage_end = end.max(Instant::now() + deadline / 10);
-            if tokio::time::timeout_at(stage_end, self.trackers[i].wait()).await.is_err() {
+            if tokio::time::timeout_at(stage_end, self.trackers[i].wait())
+                .await
+                .is_err()
+            {
                 for e in self.entries.iter().filter(|e| e.stage == stage) {
                     if e.running.load(Ordering::Acquire) {
                         warn!(actor = e.name, "still running at the shutdown deadline");
@@ -250,7 +260,12 @@ async fn supervise(
         });
     };
     loop {
-        let ctx = ActorCtx { name, bus: bus.clone(), cancel: token.child_token(), restarts };
+        let ctx = ActorCtx {
+            name,
+            bus: bus.clone(),
+            cancel: token.child_token(),
+            restarts,
+        };
         event("started", String::new(), restarts, None);
         let started = Instant::now();
         // Its own task, so a panic is a JoinError here rather than the end of the supervisor.
@@ -287,8 +302,18 @@ async fn supervise(
         let delay = backoff.delay(failures_in_a_row);
         failures_in_a_row = failures_in_a_row.saturating_add(1);
         restarts = restarts.saturating_add(1);
-        warn!(actor = name, backoff_ms = delay.as_millis() as u64, restarts, "restarting");
-        event("restarting", error, restarts, Some(delay.as_millis() as u64));
+        warn!(
+            actor = name,
+            backoff_ms = delay.as_millis() as u64,
+            restarts,
+            "restarting"
+        );
+        event(
+            "restarting",
+            error,
+            restarts,
+            Some(delay.as_millis() as u64),
+        );
         tokio::select! {
             _ = token.cancelled() => return,
             _ = tokio::time::sleep(delay) => {}

@@ -78,18 +78,28 @@ async fn a_panicking_actor_is_caught_and_restarted() {
     let mut sup = Supervisor::new(bus.clone(), Backoff::default());
     let starts = Arc::new(AtomicU32::new(0));
     let s = starts.clone();
-    sup.spawn("mocap", Stage::Source, Restart::Backoff, false, move |ctx| {
-        let s = s.clone();
-        async move {
-            if s.fetch_add(1, Ordering::SeqCst) == 0 {
-                panic!("index out of bounds in a parser");
+    sup.spawn(
+        "mocap",
+        Stage::Source,
+        Restart::Backoff,
+        false,
+        move |ctx| {
+            let s = s.clone();
+            async move {
+                if s.fetch_add(1, Ordering::SeqCst) == 0 {
+                    panic!("index out of bounds in a parser");
+                }
+                ctx.cancel.cancelled().await;
+                Ok(())
             }
-            ctx.cancel.cancelled().await;
-            Ok(())
-        }
-    });
+        },
+    );
     let failed = next_kind(&mut events, "failed").await;
-    assert!(failed.msg.detail.contains("panicked: index out of bounds"), "{}", failed.msg.detail);
+    assert!(
+        failed.msg.detail.contains("panicked: index out of bounds"),
+        "{}",
+        failed.msg.detail
+    );
     next_kind(&mut events, "restarting").await;
     let again = next_kind(&mut events, "started").await;
     assert_eq!(again.msg.restarts, 1);
@@ -103,14 +113,31 @@ async fn a_critical_actor_that_fails_is_escalated_and_not_restarted_when_final()
     let mut esc = sup.escalations().unwrap();
     let starts = Arc::new(AtomicU32::new(0));
     let s = starts.clone();
-    sup.spawn("safety", Stage::Control, Restart::Never, true, move |_ctx| {
-        s.fetch_add(1, Ordering::SeqCst);
-        async move { Err::<(), ActorError>("policy table corrupt".into()) }
-    });
+    sup.spawn(
+        "safety",
+        Stage::Control,
+        Restart::Never,
+        true,
+        move |_ctx| {
+            s.fetch_add(1, Ordering::SeqCst);
+            async move { Err::<(), ActorError>("policy table corrupt".into()) }
+        },
+    );
     let e = esc.recv().await.unwrap();
-    assert_eq!(e, Escalation { actor: "safety", error: "policy table corrupt".into(), fatal: true });
+    assert_eq!(
+        e,
+        Escalation {
+            actor: "safety",
+            error: "policy table corrupt".into(),
+            fatal: true
+        }
+    );
     tokio::time::sleep(Duration::from_secs(60)).await;
-    assert_eq!(starts.load(Ordering::SeqCst), 1, "a Never actor is not restarted");
+    assert_eq!(
+        starts.load(Ordering::SeqCst),
+        1,
+        "a Never actor is not restarted"
+    );
     sup.shutdown(Duration::from_secs(1)).await;
 }
 
@@ -153,14 +180,26 @@ async fn an_actor_that_ignores_cancellation_is_reported_as_a_straggler_at_the_de
     let bus = bus();
     let mut events = bus.subscribe::<SupervisorEvent>();
     let mut sup = Supervisor::new(bus.clone(), Backoff::default());
-    sup.spawn("stuck", Stage::Control, Restart::Never, false, |_ctx| async {
-        std::future::pending::<()>().await;
-        Ok(())
-    });
-    sup.spawn("logger", Stage::Logger, Restart::Never, false, |ctx| async move {
-        ctx.cancel.cancelled().await;
-        Ok(())
-    });
+    sup.spawn(
+        "stuck",
+        Stage::Control,
+        Restart::Never,
+        false,
+        |_ctx| async {
+            std::future::pending::<()>().await;
+            Ok(())
+        },
+    );
+    sup.spawn(
+        "logger",
+        Stage::Logger,
+        Restart::Never,
+        false,
+        |ctx| async move {
+            ctx.cancel.cancelled().await;
+            Ok(())
+        },
+    );
     let t0 = Instant::now();
     let report = sup.shutdown(Duration::from_millis(500)).await;
     assert_eq!(report.stragglers, ["stuck"]);

@@ -61,17 +61,22 @@ impl VehicleHandle {
     /// Sends a COMMAND_LONG and waits for its outcome (accepted, denied, failed, timeout, ...).
     pub async fn command(&self, request: CommandRequest) -> Result<CommandOutcome, LinkError> {
         let (tx, rx) = oneshot::channel();
-        self.tx.send(Request::Command(request, tx)).await.map_err(|_| LinkError::NotRunning)?;
+        self.tx
+            .send(Request::Command(request, tx))
+            .await
+            .map_err(|_| LinkError::NotRunning)?;
         rx.await.map_err(|_| LinkError::NotRunning)
     }
 
     /// Queues a message for the vehicle without waiting (setpoints, odometry); fails when the
     /// mailbox is full rather than blocking the caller's control loop.
     pub fn send(&self, msg: MavMessage) -> Result<(), LinkError> {
-        self.tx.try_send(Request::Send(Box::new(msg))).map_err(|e| match e {
-            mpsc::error::TrySendError::Full(_) => LinkError::Busy,
-            mpsc::error::TrySendError::Closed(_) => LinkError::NotRunning,
-        })
+        self.tx
+            .try_send(Request::Send(Box::new(msg)))
+            .map_err(|e| match e {
+                mpsc::error::TrySendError::Full(_) => LinkError::Busy,
+                mpsc::error::TrySendError::Closed(_) => LinkError::NotRunning,
+            })
     }
 
     /// The vehicle socket's local address once bound (port 0 in tests).
@@ -106,7 +111,13 @@ impl VehicleLink {
             mailbox: Arc::new(Mutex::new(rx)),
             local_addr: addr_tx,
         };
-        (link, VehicleHandle { tx, local_addr: addr_rx })
+        (
+            link,
+            VehicleHandle {
+                tx,
+                local_addr: addr_rx,
+            },
+        )
     }
 
     /// One run of the link, until cancelled or the transport fails.
@@ -147,7 +158,12 @@ impl VehicleLink {
                 ctx.cancel.clone(),
                 i,
             ));
-            routes.push(RouteSlot { cfg: r.clone(), tx, dropped: 0, _task: AbortOnDrop(task) });
+            routes.push(RouteSlot {
+                cfg: r.clone(),
+                tx,
+                dropped: 0,
+                _task: AbortOnDrop(task),
+            });
         }
         drop(from_routes_tx);
 
@@ -370,7 +386,10 @@ fn link_params(cfg: &VehicleConfig) -> LinkParams {
 }
 
 fn wall_us() -> u64 {
-    SystemTime::now().duration_since(UNIX_EPOCH).map(|d| d.as_micros() as u64).unwrap_or(0)
+    SystemTime::now()
+        .duration_since(UNIX_EPOCH)
+        .map(|d| d.as_micros() as u64)
+        .unwrap_or(0)
 }
 
 fn publish_frame(bus: &Bus, link: &str, direction: Direction, raw: &[u8], f: &Frame, now: u64) {

@@ -14,7 +14,11 @@ use tokio_serial::SerialPortBuilderExt;
 #[derive(Debug)]
 pub enum Transport {
     /// `udpin`: reply to whoever sent last. `udpout`: always to the configured peer.
-    Udp { sock: UdpSocket, peer: Option<SocketAddr>, learn_peer: bool },
+    Udp {
+        sock: UdpSocket,
+        peer: Option<SocketAddr>,
+        learn_peer: bool,
+    },
     Tcp(TcpStream),
     Serial(Box<tokio_serial::SerialStream>),
 }
@@ -30,9 +34,11 @@ impl Transport {
     /// Opens the link: binds, listens and accepts one connection, connects, or opens the port.
     pub async fn open(addr: &MavAddress) -> io::Result<Self> {
         Ok(match addr {
-            MavAddress::UdpIn(local) => {
-                Transport::Udp { sock: UdpSocket::bind(local).await?, peer: None, learn_peer: true }
-            }
+            MavAddress::UdpIn(local) => Transport::Udp {
+                sock: UdpSocket::bind(local).await?,
+                peer: None,
+                learn_peer: true,
+            },
             MavAddress::UdpOut(remote) => {
                 let local: SocketAddr = if remote.is_ipv4() {
                     ([0, 0, 0, 0], 0).into()
@@ -57,9 +63,11 @@ impl Transport {
                 Transport::Tcp(stream)
             }
             MavAddress::Serial { path, baud } => {
-                let port = tokio_serial::new(path, *baud).open_native_async().map_err(|e| {
-                    io::Error::new(io::ErrorKind::NotFound, format!("serial port {path}: {e}"))
-                })?;
+                let port = tokio_serial::new(path, *baud)
+                    .open_native_async()
+                    .map_err(|e| {
+                        io::Error::new(io::ErrorKind::NotFound, format!("serial port {path}: {e}"))
+                    })?;
                 Transport::Serial(Box::new(port))
             }
         })
@@ -77,7 +85,11 @@ impl Transport {
     /// Receives the next chunk into `buf`.
     pub async fn recv(&mut self, buf: &mut [u8]) -> io::Result<Chunk> {
         match self {
-            Transport::Udp { sock, peer, learn_peer } => {
+            Transport::Udp {
+                sock,
+                peer,
+                learn_peer,
+            } => {
                 let (n, from) = sock.recv_from(buf).await?;
                 if *learn_peer {
                     *peer = Some(from);
@@ -85,11 +97,17 @@ impl Transport {
                 Ok(Chunk::Datagram(n))
             }
             Transport::Tcp(s) => match s.read(buf).await? {
-                0 => Err(io::Error::new(io::ErrorKind::UnexpectedEof, "tcp peer closed")),
+                0 => Err(io::Error::new(
+                    io::ErrorKind::UnexpectedEof,
+                    "tcp peer closed",
+                )),
                 n => Ok(Chunk::Stream(n)),
             },
             Transport::Serial(s) => match s.read(buf).await? {
-                0 => Err(io::Error::new(io::ErrorKind::UnexpectedEof, "serial port closed")),
+                0 => Err(io::Error::new(
+                    io::ErrorKind::UnexpectedEof,
+                    "serial port closed",
+                )),
                 n => Ok(Chunk::Stream(n)),
             },
         }

@@ -29,7 +29,10 @@ pub enum Px4Mode {
     Offboard,
     Stabilized,
     /// A combination this table does not know, kept as its numbers.
-    Other { main: u8, sub: u8 },
+    Other {
+        main: u8,
+        sub: u8,
+    },
 }
 
 impl Px4Mode {
@@ -121,9 +124,19 @@ impl Px4Mode {
         if up == "HOLD" || up == "LOITER" {
             return Some(Px4Mode::AutoLoiter);
         }
-        let aliases = [("POSITION", "POSCTL"), ("ALTITUDE", "ALTCTL"), ("MISSION", "AUTO.MISSION"),
-            ("RTL", "AUTO.RTL"), ("LAND", "AUTO.LAND"), ("TAKEOFF", "AUTO.TAKEOFF")];
-        let canonical = aliases.iter().find(|(a, _)| *a == up).map(|(_, c)| *c).unwrap_or(&up);
+        let aliases = [
+            ("POSITION", "POSCTL"),
+            ("ALTITUDE", "ALTCTL"),
+            ("MISSION", "AUTO.MISSION"),
+            ("RTL", "AUTO.RTL"),
+            ("LAND", "AUTO.LAND"),
+            ("TAKEOFF", "AUTO.TAKEOFF"),
+        ];
+        let canonical = aliases
+            .iter()
+            .find(|(a, _)| *a == up)
+            .map(|(_, c)| *c)
+            .unwrap_or(&up);
         (1..=7u8)
             .flat_map(|main| (0..=9u8).map(move |sub| Px4Mode::from_numbers(main, sub)))
             .find(|m| !matches!(m, Px4Mode::Other { .. }) && m.name() == canonical)
@@ -132,7 +145,11 @@ impl Px4Mode {
     /// DO_SET_MODE's (param1, param2, param3): base mode with the custom flag, main, sub.
     pub fn do_set_mode_params(self) -> (f32, f32, f32) {
         let (main, sub) = self.numbers();
-        (f32::from(MAV_MODE_FLAG_CUSTOM_MODE_ENABLED), f32::from(main), f32::from(sub))
+        (
+            f32::from(MAV_MODE_FLAG_CUSTOM_MODE_ENABLED),
+            f32::from(main),
+            f32::from(sub),
+        )
     }
 }
 
@@ -149,7 +166,10 @@ mod tests {
     #[test]
     fn offboard_and_auto_mission_decode_from_custom_mode_bytes() {
         // custom_mode bytes as PX4 sends them for OFFBOARD: [0, 0, 6, 0].
-        assert_eq!(Px4Mode::from_custom_mode(u32::from_le_bytes([0, 0, 6, 0])), Px4Mode::Offboard);
+        assert_eq!(
+            Px4Mode::from_custom_mode(u32::from_le_bytes([0, 0, 6, 0])),
+            Px4Mode::Offboard
+        );
         assert_eq!(Px4Mode::from_custom_mode(0x0404_0000), Px4Mode::AutoMission);
         assert_eq!(Px4Mode::from_custom_mode(0x0304_0000), Px4Mode::AutoLoiter);
     }
@@ -172,7 +192,13 @@ mod tests {
 
     #[test]
     fn unknown_numbers_are_kept_not_guessed() {
-        assert_eq!(Px4Mode::from_custom_mode(0x0042_0000), Px4Mode::Other { main: 0x42, sub: 0 });
-        assert_eq!(Px4Mode::from_custom_mode(0x0942_0000).name(), "UNKNOWN(66.0)");
+        assert_eq!(
+            Px4Mode::from_custom_mode(0x0042_0000),
+            Px4Mode::Other { main: 0x42, sub: 0 }
+        );
+        assert_eq!(
+            Px4Mode::from_custom_mode(0x0942_0000).name(),
+            "UNKNOWN(66.0)"
+        );
     }
 }

@@ -103,7 +103,10 @@ impl TimesyncEstimator {
             if reset {
                 self.reset();
             }
-            return TimesyncUpdate::HighDeviation { deviation_ns, reset };
+            return TimesyncUpdate::HighDeviation {
+                deviation_ns,
+                reset,
+            };
         }
         let (alpha, beta) = if self.converged() {
             (ALPHA_GAIN_FINAL, BETA_GAIN_FINAL)
@@ -126,7 +129,10 @@ impl TimesyncEstimator {
         self.sequence = self.sequence.saturating_add(1);
         self.high_deviation = 0;
         self.last_rtt_ns = rtt_ns;
-        TimesyncUpdate::Used { rtt_ns, sample_offset_ns: sample }
+        TimesyncUpdate::Used {
+            rtt_ns,
+            sample_offset_ns: sample,
+        }
     }
 
     fn reset(&mut self) {
@@ -178,7 +184,13 @@ mod tests {
     use super::*;
 
     /// A remote whose clock runs `offset` ahead of ours, with one-way delays `up` and `down`.
-    fn exchange(est: &mut TimesyncEstimator, t: u64, offset: i64, up: u64, down: u64) -> TimesyncUpdate {
+    fn exchange(
+        est: &mut TimesyncEstimator,
+        t: u64,
+        offset: i64,
+        up: u64,
+        down: u64,
+    ) -> TimesyncUpdate {
         let (tc1, ts1) = TimesyncEstimator::request(t);
         assert_eq!(tc1, 0);
         let remote_now = (t + up) as i64 + offset;
@@ -189,14 +201,24 @@ mod tests {
     #[test]
     fn an_answer_carries_the_request_ts1_and_the_local_clock() {
         assert_eq!(TimesyncEstimator::answer(0, 1234, 99), Some((99, 1234)));
-        assert_eq!(TimesyncEstimator::answer(5, 1234, 99), None, "answers are not answered");
+        assert_eq!(
+            TimesyncEstimator::answer(5, 1234, 99),
+            None,
+            "answers are not answered"
+        );
     }
 
     #[test]
     fn a_symmetric_path_gives_the_exact_offset_from_one_sample() {
         let mut est = TimesyncEstimator::default();
         let u = exchange(&mut est, 1_000_000_000, 5_000_000_000, 2_000_000, 2_000_000);
-        assert_eq!(u, TimesyncUpdate::Used { rtt_ns: 4_000_000, sample_offset_ns: 5_000_000_000 });
+        assert_eq!(
+            u,
+            TimesyncUpdate::Used {
+                rtt_ns: 4_000_000,
+                sample_offset_ns: 5_000_000_000
+            }
+        );
         assert_eq!(est.offset_ns(), 5_000_000_000);
         assert_eq!(est.to_remote(10), 5_000_000_010);
         assert_eq!(est.to_local(5_000_000_010), 10);
@@ -227,12 +249,20 @@ mod tests {
         for i in 0..CONVERGENCE_WINDOW {
             assert!(!est.converged());
             // ±0.5 ms of path asymmetry, alternating.
-            let (up, down) = if i % 2 == 0 { (1_500_000, 500_000) } else { (500_000, 1_500_000) };
+            let (up, down) = if i % 2 == 0 {
+                (1_500_000, 500_000)
+            } else {
+                (500_000, 1_500_000)
+            };
             exchange(&mut est, t, offset, up, down);
             t += 100_000_000;
         }
         assert!(est.converged());
-        assert!((est.offset_ns() - offset).abs() < 100_000, "within 0.1 ms: {}", est.offset_ns());
+        assert!(
+            (est.offset_ns() - offset).abs() < 100_000,
+            "within 0.1 ms: {}",
+            est.offset_ns()
+        );
     }
 
     #[test]
@@ -256,7 +286,11 @@ mod tests {
         assert_eq!(resets, 1);
         assert!(!est.converged());
         exchange(&mut est, t, 9_000_000_000, 1_000_000, 1_000_000);
-        assert_eq!(est.offset_ns(), 9_000_000_000, "first sample after a reset is taken as is");
+        assert_eq!(
+            est.offset_ns(),
+            9_000_000_000,
+            "first sample after a reset is taken as is"
+        );
     }
 
     #[test]

@@ -32,7 +32,15 @@ fn ack(cmd: MavCmd, result: MavResult) -> MavMessage {
 }
 
 fn sends(out: &[Output]) -> Vec<&MavMessage> {
-    out.iter().filter_map(|o| if let Output::Send(m) = o { Some(m) } else { None }).collect()
+    out.iter()
+        .filter_map(|o| {
+            if let Output::Send(m) = o {
+                Some(m)
+            } else {
+                None
+            }
+        })
+        .collect()
 }
 
 fn arm() -> CommandRequest {
@@ -47,27 +55,45 @@ fn arm() -> CommandRequest {
 fn heartbeats_go_out_once_a_second() {
     let mut l = LinkLogic::new(LinkParams::default(), 0);
     let n = |out: Vec<Output>| {
-        sends(&out).iter().filter(|m| matches!(m, MavMessage::HEARTBEAT(_))).count()
+        sends(&out)
+            .iter()
+            .filter(|m| matches!(m, MavMessage::HEARTBEAT(_)))
+            .count()
     };
     assert_eq!(n(l.tick(0)), 1);
     assert_eq!(n(l.tick(500 * MS)), 0);
     assert_eq!(n(l.tick(1000 * MS)), 1);
-    let Output::Send(MavMessage::HEARTBEAT(hb)) = &l.tick(2000 * MS)[0] else { panic!() };
+    let Output::Send(MavMessage::HEARTBEAT(hb)) = &l.tick(2000 * MS)[0] else {
+        panic!()
+    };
     assert_eq!(hb.mavtype, MavType::MAV_TYPE_GCS);
 }
 
 #[test]
 fn the_link_comes_up_on_an_autopilot_heartbeat_and_goes_down_after_the_timeout() {
     let mut l = LinkLogic::new(LinkParams::default(), 0);
-    let out = l.on_frame(&frame_from(1, &px4_heartbeat(Px4Mode::Offboard.custom_mode(), true)), 0);
-    assert!(matches!(&out[0], Output::Publish(Publish::Link(LinkEvent { up: true, .. }))));
-    let Output::Publish(Publish::State(s)) = &out[1] else { panic!("{out:?}") };
+    let out = l.on_frame(
+        &frame_from(1, &px4_heartbeat(Px4Mode::Offboard.custom_mode(), true)),
+        0,
+    );
+    assert!(matches!(
+        &out[0],
+        Output::Publish(Publish::Link(LinkEvent { up: true, .. }))
+    ));
+    let Output::Publish(Publish::State(s)) = &out[1] else {
+        panic!("{out:?}")
+    };
     assert_eq!(s.mode, "OFFBOARD");
     assert!(s.armed);
     assert_eq!(l.next_deadline(), 0, "heartbeat due now");
     l.tick(0);
     let downs = |out: &[Output]| {
-        out.iter().any(|o| matches!(o, Output::Publish(Publish::Link(LinkEvent { up: false, .. }))))
+        out.iter().any(|o| {
+            matches!(
+                o,
+                Output::Publish(Publish::Link(LinkEvent { up: false, .. }))
+            )
+        })
     };
     assert!(!downs(&l.tick(2999 * MS)));
     assert!(downs(&l.tick(3000 * MS)));
@@ -77,7 +103,10 @@ fn the_link_comes_up_on_an_autopilot_heartbeat_and_goes_down_after_the_timeout()
 #[test]
 fn heartbeats_of_other_systems_and_of_gcs_components_do_not_keep_the_link_up() {
     let mut l = LinkLogic::new(LinkParams::default(), 0);
-    assert!(l.on_frame(&frame_from(2, &px4_heartbeat(0, false)), 0).is_empty());
+    assert!(
+        l.on_frame(&frame_from(2, &px4_heartbeat(0, false)), 0)
+            .is_empty()
+    );
     assert!(l.on_frame(&frame_from(1, &gcs_heartbeat()), 0).is_empty());
     assert!(!l.is_up());
 }
@@ -85,9 +114,15 @@ fn heartbeats_of_other_systems_and_of_gcs_components_do_not_keep_the_link_up() {
 #[test]
 fn a_timesync_request_is_answered_at_once_with_its_ts1() {
     let mut l = LinkLogic::new(LinkParams::default(), 0);
-    let req = MavMessage::TIMESYNC(TIMESYNC_DATA { tc1: 0, ts1: 777, ..Default::default() });
+    let req = MavMessage::TIMESYNC(TIMESYNC_DATA {
+        tc1: 0,
+        ts1: 777,
+        ..Default::default()
+    });
     let out = l.on_frame(&frame_from(1, &req), 5_000);
-    let [Output::Send(MavMessage::TIMESYNC(ts))] = out.as_slice() else { panic!("{out:?}") };
+    let [Output::Send(MavMessage::TIMESYNC(ts))] = out.as_slice() else {
+        panic!("{out:?}")
+    };
     assert_eq!((ts.tc1, ts.ts1), (5_000, 777));
 }
 
@@ -97,7 +132,13 @@ fn our_timesync_exchange_estimates_the_vehicle_offset() {
     let out = l.tick(1_000_000);
     let ts1 = sends(&out)
         .iter()
-        .find_map(|m| if let MavMessage::TIMESYNC(t) = m { Some(t.ts1) } else { None })
+        .find_map(|m| {
+            if let MavMessage::TIMESYNC(t) = m {
+                Some(t.ts1)
+            } else {
+                None
+            }
+        })
         .unwrap();
     // The vehicle's clock is 10 s ahead; 1 ms each way.
     let answer = MavMessage::TIMESYNC(TIMESYNC_DATA {
@@ -106,7 +147,9 @@ fn our_timesync_exchange_estimates_the_vehicle_offset() {
         ..Default::default()
     });
     let out = l.on_frame(&frame_from(1, &answer), 3_000_000);
-    let Some(Output::Publish(Publish::Timesync(est))) = out.first() else { panic!("{out:?}") };
+    let Some(Output::Publish(Publish::Timesync(est))) = out.first() else {
+        panic!("{out:?}")
+    };
     assert_eq!(est.offset_ns, 10_000_000_000);
     assert_eq!(est.rtt_ns, 2_000_000);
     assert!(!est.converged);
@@ -116,19 +159,39 @@ fn our_timesync_exchange_estimates_the_vehicle_offset() {
 fn a_command_is_retried_until_acked_and_the_outcome_names_the_attempts() {
     let mut l = LinkLogic::new(LinkParams::default(), 0);
     let out = l.command(7, arm(), 0);
-    let [Output::Send(MavMessage::COMMAND_LONG(c))] = out.as_slice() else { panic!() };
+    let [Output::Send(MavMessage::COMMAND_LONG(c))] = out.as_slice() else {
+        panic!()
+    };
     assert_eq!((c.confirmation, c.param1), (0, 1.0));
     let retry = l.tick(1000 * MS);
     let c = sends(&retry)
         .into_iter()
-        .find_map(|m| if let MavMessage::COMMAND_LONG(c) = m { Some(c.clone()) } else { None })
+        .find_map(|m| {
+            if let MavMessage::COMMAND_LONG(c) = m {
+                Some(c.clone())
+            } else {
+                None
+            }
+        })
         .unwrap();
     assert_eq!(c.confirmation, 1, "a re-send increments confirmation");
     let out = l.on_frame(
-        &frame_from(1, &ack(MavCmd::MAV_CMD_COMPONENT_ARM_DISARM, MavResult::MAV_RESULT_ACCEPTED)),
+        &frame_from(
+            1,
+            &ack(
+                MavCmd::MAV_CMD_COMPONENT_ARM_DISARM,
+                MavResult::MAV_RESULT_ACCEPTED,
+            ),
+        ),
         1100 * MS,
     );
-    let reply = out.iter().find_map(|o| if let Output::Reply(7, r) = o { Some(r) } else { None });
+    let reply = out.iter().find_map(|o| {
+        if let Output::Reply(7, r) = o {
+            Some(r)
+        } else {
+            None
+        }
+    });
     assert_eq!(reply.unwrap().result, "accepted");
     assert_eq!(reply.unwrap().attempts, 2);
 }
@@ -138,16 +201,32 @@ fn a_denied_command_is_reported_as_denied_not_retried() {
     let mut l = LinkLogic::new(LinkParams::default(), 0);
     l.command(1, arm(), 0);
     let out = l.on_frame(
-        &frame_from(1, &ack(MavCmd::MAV_CMD_COMPONENT_ARM_DISARM, MavResult::MAV_RESULT_DENIED)),
+        &frame_from(
+            1,
+            &ack(
+                MavCmd::MAV_CMD_COMPONENT_ARM_DISARM,
+                MavResult::MAV_RESULT_DENIED,
+            ),
+        ),
         10 * MS,
     );
-    assert!(out.iter().any(|o| matches!(o, Output::Reply(1, r) if r.result == "denied")));
-    assert!(sends(&l.tick(5000 * MS)).iter().all(|m| !matches!(m, MavMessage::COMMAND_LONG(_))));
+    assert!(
+        out.iter()
+            .any(|o| matches!(o, Output::Reply(1, r) if r.result == "denied"))
+    );
+    assert!(
+        sends(&l.tick(5000 * MS))
+            .iter()
+            .all(|m| !matches!(m, MavMessage::COMMAND_LONG(_)))
+    );
 }
 
 #[test]
 fn a_command_never_acked_times_out_after_its_retries() {
-    let p = LinkParams { command_retries: 2, ..LinkParams::default() };
+    let p = LinkParams {
+        command_retries: 2,
+        ..LinkParams::default()
+    };
     let mut l = LinkLogic::new(p, 0);
     l.command(3, arm(), 0);
     let mut sent = 1;
@@ -171,10 +250,20 @@ fn in_progress_extends_the_wait_without_a_resend() {
     let mut l = LinkLogic::new(LinkParams::default(), 0);
     l.command(1, arm(), 0);
     l.on_frame(
-        &frame_from(1, &ack(MavCmd::MAV_CMD_COMPONENT_ARM_DISARM, MavResult::MAV_RESULT_IN_PROGRESS)),
+        &frame_from(
+            1,
+            &ack(
+                MavCmd::MAV_CMD_COMPONENT_ARM_DISARM,
+                MavResult::MAV_RESULT_IN_PROGRESS,
+            ),
+        ),
         900 * MS,
     );
-    assert!(sends(&l.tick(1000 * MS)).iter().all(|m| !matches!(m, MavMessage::COMMAND_LONG(_))));
+    assert!(
+        sends(&l.tick(1000 * MS))
+            .iter()
+            .all(|m| !matches!(m, MavMessage::COMMAND_LONG(_)))
+    );
 }
 
 #[test]
@@ -183,26 +272,39 @@ fn a_second_request_of_the_same_command_waits_for_the_first() {
     l.command(1, arm(), 0);
     assert!(l.command(2, arm(), 0).is_empty(), "queued, not sent");
     let out = l.on_frame(
-        &frame_from(1, &ack(MavCmd::MAV_CMD_COMPONENT_ARM_DISARM, MavResult::MAV_RESULT_ACCEPTED)),
+        &frame_from(
+            1,
+            &ack(
+                MavCmd::MAV_CMD_COMPONENT_ARM_DISARM,
+                MavResult::MAV_RESULT_ACCEPTED,
+            ),
+        ),
         10 * MS,
     );
     assert!(out.iter().any(|o| matches!(o, Output::Reply(1, _))));
-    assert!(out.iter().any(|o| matches!(o, Output::Send(MavMessage::COMMAND_LONG(_)))));
+    assert!(
+        out.iter()
+            .any(|o| matches!(o, Output::Send(MavMessage::COMMAND_LONG(_))))
+    );
 }
 
 #[test]
 fn telemetry_is_converted_to_si_units() {
     let mut l = LinkLogic::new(LinkParams::default(), 0);
-    let g = MavMessage::GLOBAL_POSITION_INT(parcelgcs_protocols::mav::common::GLOBAL_POSITION_INT_DATA {
-        lat: 465_190_000,
-        lon: 65_660_000,
-        alt: 400_500,
-        relative_alt: 5_000,
-        hdg: u16::MAX,
-        ..Default::default()
-    });
+    let g = MavMessage::GLOBAL_POSITION_INT(
+        parcelgcs_protocols::mav::common::GLOBAL_POSITION_INT_DATA {
+            lat: 465_190_000,
+            lon: 65_660_000,
+            alt: 400_500,
+            relative_alt: 5_000,
+            hdg: u16::MAX,
+            ..Default::default()
+        },
+    );
     let out = l.on_frame(&frame_from(1, &g), 0);
-    let [Output::Publish(Publish::GlobalPosition(p))] = out.as_slice() else { panic!() };
+    let [Output::Publish(Publish::GlobalPosition(p))] = out.as_slice() else {
+        panic!()
+    };
     assert!((p.lat_deg - 46.519).abs() < 1e-9);
     assert_eq!(p.relative_alt_m, 5.0);
     assert_eq!(p.heading_deg, None);

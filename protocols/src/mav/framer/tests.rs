@@ -3,11 +3,11 @@ use mavlink::dialects::common::{HEARTBEAT_DATA, MavAutopilot, MavModeFlag, MavSt
 
 /// HEARTBEAT from PX4 (sys 1, comp 1, seq 0) as pymavlink 2.4.50 packs it.
 const PYMAVLINK_HEARTBEAT: &str = concat!(
-    "fd",       // STX, MAVLink 2
-    "09",       // payload length 9
+    "fd", // STX, MAVLink 2
+    "09", // payload length 9
     "00", "00", // incompat, compat flags
-    "00",       // sequence
-    "01", "01", // system 1, component 1
+    "00", // sequence
+    "01", "01",       // system 1, component 1
     "000000",   // message id 0 (HEARTBEAT)
     "00000300", // custom_mode = 0x00030000: POSCTL
     "02",       // type: quadrotor
@@ -21,9 +21,11 @@ const PYMAVLINK_HEARTBEAT: &str = concat!(
 /// TIMESYNC{tc1 = 0, ts1 = 123456789} (sys 1, comp 1, seq 7): MAVLink 2 truncates the
 /// payload's trailing zeros, so only 12 of 16 bytes travel.
 const PYMAVLINK_TIMESYNC: &str = concat!(
-    "fd0c0000070101", "6f0000",     // header: len 12, seq 7, msg id 111
-    "0000000000000000", "15cd5b07", // tc1 = 0, ts1 = 0x075bcd15 (trailing zeros cut)
-    "ad0a",                         // CRC
+    "fd0c0000070101",
+    "6f0000", // header: len 12, seq 7, msg id 111
+    "0000000000000000",
+    "15cd5b07", // tc1 = 0, ts1 = 0x075bcd15 (trailing zeros cut)
+    "ad0a",     // CRC
 );
 
 /// HEARTBEAT signed by pymavlink: key 00..1f, link id 3, timestamp 1000.
@@ -37,7 +39,10 @@ const PYMAVLINK_SIGNED: &str = concat!(
 );
 
 fn hex(s: &str) -> Vec<u8> {
-    (0..s.len()).step_by(2).map(|i| u8::from_str_radix(&s[i..i + 2], 16).unwrap()).collect()
+    (0..s.len())
+        .step_by(2)
+        .map(|i| u8::from_str_radix(&s[i..i + 2], 16).unwrap())
+        .collect()
 }
 
 fn key() -> SigningKey {
@@ -45,7 +50,11 @@ fn key() -> SigningKey {
     for (i, k) in key.iter_mut().enumerate() {
         *k = i as u8;
     }
-    SigningKey { key, link_id: 3, accept_unsigned: false }
+    SigningKey {
+        key,
+        link_id: 3,
+        accept_unsigned: false,
+    }
 }
 
 #[test]
@@ -54,11 +63,19 @@ fn a_pymavlink_heartbeat_decodes_with_its_fields() {
     let frames = f.decode_datagram(&hex(PYMAVLINK_HEARTBEAT));
     assert_eq!(frames.len(), 1);
     let frame = frames[0].as_ref().unwrap();
-    assert_eq!((frame.system_id, frame.component_id, frame.msg_id), (1, 1, 0));
-    let Some(MavMessage::HEARTBEAT(hb)) = &frame.message else { panic!("not a heartbeat") };
+    assert_eq!(
+        (frame.system_id, frame.component_id, frame.msg_id),
+        (1, 1, 0)
+    );
+    let Some(MavMessage::HEARTBEAT(hb)) = &frame.message else {
+        panic!("not a heartbeat")
+    };
     assert_eq!(hb.custom_mode, 0x0003_0000);
     assert_eq!(hb.autopilot, MavAutopilot::MAV_AUTOPILOT_PX4);
-    assert!(hb.base_mode.contains(MavModeFlag::MAV_MODE_FLAG_SAFETY_ARMED));
+    assert!(
+        hb.base_mode
+            .contains(MavModeFlag::MAV_MODE_FLAG_SAFETY_ARMED)
+    );
     assert_eq!(frame.raw, hex(PYMAVLINK_HEARTBEAT));
 }
 
@@ -66,7 +83,9 @@ fn a_pymavlink_heartbeat_decodes_with_its_fields() {
 fn a_truncated_payload_decodes_with_zeros_restored() {
     let mut f = Framer::new(None);
     let frames = f.decode_datagram(&hex(PYMAVLINK_TIMESYNC));
-    let Some(MavMessage::TIMESYNC(ts)) = &frames[0].as_ref().unwrap().message else { panic!() };
+    let Some(MavMessage::TIMESYNC(ts)) = &frames[0].as_ref().unwrap().message else {
+        panic!()
+    };
     assert_eq!((ts.tc1, ts.ts1), (0, 123_456_789));
 }
 
@@ -95,7 +114,10 @@ fn a_signature_from_pymavlink_verifies_and_a_replay_is_refused() {
     let mut wrong = key();
     wrong.key[0] = 0xff;
     let mut g = Framer::new(Some(wrong));
-    assert!(matches!(g.decode_datagram(&bytes)[0], Err(FrameError::BadSignature { .. })));
+    assert!(matches!(
+        g.decode_datagram(&bytes)[0],
+        Err(FrameError::BadSignature { .. })
+    ));
     assert_eq!(g.stats().bad_signature, 1);
 }
 
@@ -177,7 +199,10 @@ fn unsupported_incompat_flags_are_refused() {
     let mut bytes = hex(PYMAVLINK_HEARTBEAT);
     bytes[2] = 0x02;
     let mut f = Framer::new(None);
-    assert!(matches!(f.decode_datagram(&bytes)[0], Err(FrameError::IncompatFlags { flags: 2 })));
+    assert!(matches!(
+        f.decode_datagram(&bytes)[0],
+        Err(FrameError::IncompatFlags { flags: 2 })
+    ));
 }
 
 #[test]
@@ -191,7 +216,13 @@ fn random_bytes_never_panic_the_framer() {
             x ^= x >> 7;
             x ^= x << 17;
             let b = (x & 0xff) as u8;
-            data.push(if b < 20 { 0xfd } else if b < 30 { 0xfe } else { b });
+            data.push(if b < 20 {
+                0xfd
+            } else if b < 30 {
+                0xfe
+            } else {
+                b
+            });
         }
         let mut f = Framer::new(Some(key()));
         let _ = f.decode_datagram(&data);
