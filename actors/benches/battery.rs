@@ -1,4 +1,5 @@
-//! The battery actor's path at 128 modules × 10 Hz: SLCAN bytes → SLCAN decoder → DroneCAN
+//! The battery actor's path at 127 modules × 10 Hz (the 128: DroneCAN node ids run
+//! 1..=127, so 127 boards is a full bus): SLCAN bytes → SLCAN decoder → DroneCAN
 //! reassembler → BatteryInfo / NodeStatus decode → safety policy → bus publish, plus the 10 Hz
 //! tick, exactly what one turn of the actor's loop does per frame, timed on one thread.
 //!
@@ -168,7 +169,7 @@ fn main() {
         "{:>8} {:>7} {:>11} {:>10} {:>10} {:>14} {:>10}",
         "modules", "rate", "subscriber", "frames/s", "xfers/s", "us per sim s", "CPU %"
     );
-    for modules in [16u8, 128] {
+    for modules in [16u8, 127] {
         let chunks = traffic(modules, seconds);
         for subscribed in [false, true] {
             // Warm-up, then the measured run.

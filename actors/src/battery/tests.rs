@@ -737,3 +737,116 @@ async fn a_candump_log_is_replayed_at_its_recorded_pace_and_ends() {
         "the bad line is counted and skipped"
     );
 }
+
+// ---------------------------------------------------------------------------------------------
+// The actor, on a candump replay in paused time
+
+/// A candump log of four modules at 10 Hz for `seconds`; nodes in `weak` drop to 3.3 V per cell
+/// from 1 s on.
+fn candump_log(seconds: u64, weak: &[u8]) -> String {
+    use parcelgcs_protocols::candump::CandumpRecord;
+    use parcelgcs_protocols::dronecan::{BatteryInfo, BatteryStatusFlags, Message};
+    let mut text = String::new();
+    for round in 0..seconds * 10 {
+        for node in 10..14u8 {
+            let cell = if weak.contains(&node) && round >= 10 {
+                3.3
+            } else {
+                3.9
+            };
+            let b = BatteryInfo {
+                temperature_k: 300.0,
+                voltage_v: cell * 4.0,
+                current_a: 20.0,
+                average_power_10sec_w: 0.0,
+                remaining_capacity_wh: 50.0,
+                full_charge_capacity_wh: 77.0,
+                hours_to_full_charge_h: 0.0,
+                status_flags: BatteryStatusFlags::IN_USE,
+                state_of_health_pct: 100,
+                state_of_charge_pct: 70,
+                state_of_charge_pct_stdev: 2,
+                battery_id: 0,
+                model_instance_id: 0,
+                model_name: Vec::new(),
+            };
+            let frames = Message::BatteryInfo(b)
+                .to_frames(16, node, (round % 32) as u8)
+                .unwrap();
+            for frame in frames {
+                let record = CandumpRecord {
+                    timestamp: std::time::Duration::from_millis(1_700_000_000_000 + round * 100),
+                    interface: "can0".into(),
+                    frame,
+                };
+                text.push_str(&record.to_line());
+                text.push('\n');
+            }
+        }
+    }
+    text
+}
+
+#[tokio::test(start_paused = true)]
+async fn the_actor_replays_a_candump_log_and_escalates_with_no_vehicle_to_land() {
+    use crate::bus::{Bus, BusCapacity, CanLinkStats, SafetyEvent};
+    use crate::clock::Clock;
+    use crate::supervisor::{ActorCtx, Backoff};
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("weak.log");
+    std::fs::write(&path, candump_log(3, &[10, 13])).unwrap();
+    let mut cfg = config();
+    cfg.can = CanAddress::Candump(path.display().to_string());
+    let bus = Bus::new(Clock::new(), BusCapacity::default());
+    let mut events = bus.subscribe::<SafetyEvent>();
+    let mut stats = bus.subscribe::<CanLinkStats>();
+    let actor = std::sync::Arc::new(super::BatteryActor::new(cfg, None, Backoff::default()));
+    let cancel = tokio_util::sync::CancellationToken::new();
+    let ctx = ActorCtx {
+        name: "battery",
+        bus: bus.clone(),
+        cancel: cancel.clone(),
+        restarts: 0,
+    };
+    let run = tokio::spawn({
+        let actor = actor.clone();
+        async move { actor.run(ctx).await.map_err(|e| e.to_string()) }
+    });
+    let mut got = Vec::new();
+    while got.len() < 3 {
+        let e = events.recv().await.unwrap();
+        got.push((e.msg.kind, e.msg.action, e.msg.commanded, e.stamp_ns / MS));
+    }
+    // Motors 1 and 4 went low at 1.0 s and were held for 1 s: both discharged at 2.0 s. The
+    // return finds no vehicle link, so the policy lands instead.
+    let kinds: Vec<(&str, &str, Option<&str>)> = got
+        .iter()
+        .map(|(k, a, c, _)| (k.as_str(), a.as_str(), c.as_deref()))
+        .collect();
+    assert_eq!(
+        kinds,
+        [
+            ("discharged", "warn", None),
+            ("discharged", "return", Some("return")),
+            ("command_failed", "land", Some("land")),
+        ]
+    );
+    assert!(
+        (2000..=2300).contains(&got[0].3),
+        "at the hold time after the drop (1000 ms + 1000 ms, plus a report period or two, as \
+         tokio's file reads run on the blocking pool): {} ms",
+        got[0].3
+    );
+    cancel.cancel();
+    run.await.unwrap().unwrap();
+    let mut last = None;
+    while let Some(s) = stats.try_recv() {
+        last = Some(s.msg);
+    }
+    let s = last.expect("stats were published");
+    assert_eq!(s.transfer_errors, 0);
+    assert!(
+        s.transfers >= 4 * 10,
+        "a second of four modules at least: {s:?}"
+    );
+}
