@@ -506,16 +506,18 @@ pub struct MocapStatus {
     /// Capture → our arrival (the stamp correction), last window, ms (mean and max).
     pub latency_ms: f64,
     pub latency_max_ms: f64,
-    pub frames: u64,
-    pub poses: u64,
-    pub tracking_lost: u64,
-    pub duplicates: u64,
-    pub out_of_order: u64,
-    pub body_missing: u64,
-    pub decode_errors: u64,
-    pub odometry_sent: u64,
+    /// Counters since start, saturating at u32::MAX (828 days at 60 Hz; 32 bits keep every bus
+    /// message small).
+    pub frames: u32,
+    pub poses: u32,
+    pub tracking_lost: u32,
+    pub duplicates: u32,
+    pub out_of_order: u32,
+    pub body_missing: u32,
+    pub decode_errors: u32,
+    pub odometry_sent: u32,
     /// ODOMETRY the vehicle link's mailbox refused (full or not running).
-    pub odometry_dropped: u64,
+    pub odometry_dropped: u32,
     /// Whether the vehicle link's TIMESYNC has converged; until then PX4 stamps our poses at
     /// their arrival, not their capture.
     pub timesync_converged: bool,

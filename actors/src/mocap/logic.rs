@@ -393,6 +393,11 @@ pub enum ParamFix {
     Int(i32),
 }
 
+/// A counter for the status message, saturating.
+fn sat(n: u64) -> u32 {
+    u32::try_from(n).unwrap_or(u32::MAX)
+}
+
 /// The mocap actor's state.
 #[derive(Debug)]
 pub struct MocapLogic {
@@ -605,15 +610,15 @@ impl MocapLogic {
             exposure_to_transmit_max_ms: w.exposure_max_s * 1e3,
             latency_ms: w.latency_sum_s / n * 1e3,
             latency_max_ms: w.latency_max_s * 1e3,
-            frames: c.frames,
-            poses: c.poses,
-            tracking_lost: c.tracking_lost,
-            duplicates: c.duplicates,
-            out_of_order: c.out_of_order,
-            body_missing: c.body_missing,
-            decode_errors: c.decode_errors,
-            odometry_sent: c.odometry,
-            odometry_dropped: self.odometry_dropped,
+            frames: sat(c.frames),
+            poses: sat(c.poses),
+            tracking_lost: sat(c.tracking_lost),
+            duplicates: sat(c.duplicates),
+            out_of_order: sat(c.out_of_order),
+            body_missing: sat(c.body_missing),
+            decode_errors: sat(c.decode_errors),
+            odometry_sent: sat(c.odometry),
+            odometry_dropped: sat(self.odometry_dropped),
             timesync_converged: self.timesync_converged,
             stamping: stamping.to_owned(),
             warnings: self
