@@ -16,8 +16,12 @@
 
 use std::time::{Duration, Instant};
 
-use parcelgcs_actors::bus::{LocalPosition, LoggerStats};
+use std::sync::Arc;
+
+use parcelgcs_actors::bus::{AnyMessage, LocalPosition, LoggerStats, Stamped};
 use parcelgcs_actors::mcap_log;
+use parcelgcs_actors::mcap_log::pipe::Sink;
+use parcelgcs_actors::mcap_log::{FileSettings, McapSink, WriterCounters, create_new_file};
 use parcelgcs_actors::supervisor::ActorCtx;
 use parcelgcs_actors::{Bus, BusCapacity, Clock};
 use parcelgcs_config::sections::McapConfig;
@@ -100,6 +104,43 @@ async fn one_rate(rate: u64, seconds: f64) -> Outcome {
     }
 }
 
+/// The writer alone on this thread (JSON encoding, chunking, compression, file): its capacity,
+/// without the bus, the queue or the runtime.
+fn writer_alone(compression: Option<mcap::Compression>, n: u64) -> (f64, u64) {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let settings = FileSettings {
+        dir: dir.path().to_path_buf(),
+        vehicle: "bench".into(),
+        run_start_wall_ns: 0,
+        max_file_bytes: u64::MAX,
+        max_file_duration_ns: u64::MAX,
+        chunk_bytes: 1024 * 1024,
+        compression,
+        derive_pose: true,
+    };
+    let counters = Arc::new(WriterCounters::default());
+    let mut sink = McapSink::new(
+        settings,
+        create_new_file(),
+        Clock::new(),
+        counters.clone(),
+        0,
+    );
+    let start = Instant::now();
+    for i in 0..n {
+        sink.handle(AnyMessage::LocalPosition(Stamped {
+            stamp_ns: i * 1000,
+            msg: message(i),
+        }));
+    }
+    sink.finish();
+    let rate = n as f64 / start.elapsed().as_secs_f64();
+    (
+        rate,
+        counters.bytes.load(std::sync::atomic::Ordering::Relaxed),
+    )
+}
+
 fn main() {
     let mut seconds = 3.0;
     let mut rates: Vec<u64> = vec![100_000, 200_000, 300_000, 400_000, 500_000, 700_000];
@@ -122,6 +163,13 @@ fn main() {
         }
         k += 1;
     }
+    println!("MCAP writer alone (one thread), LocalPosition + derived pose, 1 MiB chunks");
+    println!("{:>12} {:>12} {:>10}", "compression", "msgs/s", "MB");
+    for (name, c) in [("zstd", Some(mcap::Compression::Zstd)), ("none", None)] {
+        let (rate, bytes) = writer_alone(c, 1_000_000);
+        println!("{name:>12} {rate:>12.0} {:>10.1}", bytes as f64 / 1e6);
+    }
+    println!();
     let rt = tokio::runtime::Builder::new_multi_thread()
         .worker_threads(2)
         .enable_all()

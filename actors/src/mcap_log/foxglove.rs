@@ -7,6 +7,8 @@
 //! Foxglove's published `PoseInFrame` schema (timestamp, frame_id, pose.position,
 //! pose.orientation).
 
+use serde::Serialize;
+
 use crate::bus::{Attitude, LocalPosition};
 use crate::rerun_log::pose::quaternion_from_euler;
 
@@ -61,16 +63,59 @@ impl PoseTracker {
         self.orientation = Some(quaternion_from_euler(a.roll_rad, a.pitch_rad, a.yaw_rad));
     }
 
-    /// The pose message of a position, stamped `wall_ns`.
-    pub fn pose(&self, p: &LocalPosition, wall_ns: u64) -> serde_json::Value {
+    /// The pose message of a position, stamped `wall_ns`: a struct with the schema's layout,
+    /// serialized directly (no JSON value in between: this runs at the telemetry rate).
+    pub fn pose(&self, p: &LocalPosition, wall_ns: u64) -> PoseInFrame {
         let [x, y, z, w] = self.orientation.unwrap_or([0.0, 0.0, 0.0, 1.0]);
-        serde_json::json!({
-            "timestamp": { "sec": wall_ns / 1_000_000_000, "nsec": wall_ns % 1_000_000_000 },
-            "frame_id": FRAME_ID,
-            "pose": {
-                "position": { "x": p.x_m, "y": p.y_m, "z": p.z_m },
-                "orientation": { "x": x, "y": y, "z": z, "w": w }
-            }
-        })
+        PoseInFrame {
+            timestamp: Time {
+                sec: wall_ns / 1_000_000_000,
+                nsec: (wall_ns % 1_000_000_000) as u32,
+            },
+            frame_id: FRAME_ID,
+            pose: Pose {
+                position: Vector3 {
+                    x: p.x_m,
+                    y: p.y_m,
+                    z: p.z_m,
+                },
+                orientation: Quaternion { x, y, z, w },
+            },
+        }
     }
+}
+
+/// `foxglove.PoseInFrame`.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct PoseInFrame {
+    pub timestamp: Time,
+    pub frame_id: &'static str,
+    pub pose: Pose,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct Time {
+    pub sec: u64,
+    pub nsec: u32,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct Pose {
+    pub position: Vector3,
+    pub orientation: Quaternion,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct Vector3 {
+    pub x: f32,
+    pub y: f32,
+    pub z: f32,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct Quaternion {
+    pub x: f32,
+    pub y: f32,
+    pub z: f32,
+    pub w: f32,
 }

@@ -69,7 +69,7 @@ impl WriterCounters {
 }
 
 /// The writer side of a logger. Runs on a blocking thread; may block on I/O.
-pub(crate) trait Sink: Send + 'static {
+pub trait Sink: Send + 'static {
     fn handle(&mut self, msg: AnyMessage);
     fn tick(&mut self);
     /// Everything queued was handled: finalize the output.
