@@ -10,6 +10,10 @@
 //!
 //!     cargo bench -p parcelgcs-actors --bench mcap_logger
 //!
+//! Measured on the 2-core development machine while other builds kept its load average near 8
+//! (release build): the writer alone 243k msgs/s with zstd, 376k with none; end to end, zero drops
+//! at 200k msgs/s offered, drops from 250k msgs/s on (one core's worth of writer is the limit).
+//!
 //! Options (after `--`): `--seconds N` per rate (default 3), `--rates 100000,200000,...`.
 
 #![allow(clippy::expect_used)] // A benchmark that cannot set up should stop loudly.
