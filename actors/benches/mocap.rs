@@ -15,6 +15,14 @@
 //!
 //! `cargo bench -p parcelgcs-actors --bench mocap` runs the full measurement (20 s per phase);
 //! without `--bench` in the arguments (`cargo test --benches`) one quick pass checks it works.
+//!
+//! Measured (release, 2-core machine shared with other builds, load average ~7.5):
+//! 60 Hz × 1: floor p50 110 µs / p99 2017 µs, daemon p50 158 µs / p99 326 µs (1.44× / 0.16×);
+//! 1 kHz × 32: floor p50 59 µs / p99 3980 µs, daemon p50 70 µs / p99 227 µs (1.19× / 0.06×);
+//! nothing lost; at 60 Hz the daemon process used 0.9 % of one core, RSS 22.5 MB. Under such
+//! load the p99 and max of both are scheduling noise (the floor ran while others compiled), so
+//! the p99 ratios say little; the p50 ratio is the daemon's second task hop (mocap actor →
+//! vehicle link mailbox), which the floor relay does not have.
 
 #![allow(clippy::unwrap_used, clippy::expect_used, clippy::print_stdout)]
 
