@@ -6,8 +6,7 @@ use std::time::Duration;
 
 use anyhow::Context as _;
 use parcelgcs_actors::log_layer::BusLogLayer;
-use parcelgcs_actors::supervisor::{Backoff, Restart, Stage, Supervisor};
-use parcelgcs_actors::vehicle::VehicleLink;
+use parcelgcs_actors::supervisor::{Backoff, Supervisor};
 use parcelgcs_actors::{Bus, BusCapacity, Clock};
 use tokio::signal::unix::{SignalKind, signal};
 use tracing::{error, info, warn};
@@ -43,20 +42,8 @@ async fn run_async(cfg: parcelgcs_config::Config, log_layer: BusLogLayer) -> any
     let mut escalations = sup.escalations().context("escalation channel")?;
 
     crate::wiring::spawn_loggers(&mut sup, &cfg);
-    if let Some(v) = &cfg.vehicle {
-        let (link, _handle) = VehicleLink::new(v.clone(), cfg.route.clone());
-        let link = std::sync::Arc::new(link);
-        sup.spawn(
-            "vehicle",
-            Stage::Link,
-            Restart::Backoff,
-            v.critical,
-            move |ctx| {
-                let link = link.clone();
-                async move { link.run(ctx).await }
-            },
-        );
-    }
+    let vehicle = crate::wiring::spawn_vehicle(&mut sup, &cfg);
+    crate::wiring::spawn_sources(&mut sup, &cfg, vehicle.as_ref());
     info!(vehicle = %cfg.daemon.vehicle_name, "parcelgcs running");
 
     let mut sigint = signal(SignalKind::interrupt()).context("install SIGINT handler")?;

@@ -1,7 +1,8 @@
 //! Which actors a config starts, and in which stage.
 
 use parcelgcs_actors::supervisor::{Restart, Stage, Supervisor};
-use parcelgcs_actors::{mcap_log, rerun_log};
+use parcelgcs_actors::vehicle::{VehicleHandle, VehicleLink};
+use parcelgcs_actors::{mcap_log, mocap, rerun_log};
 use parcelgcs_config::Config;
 
 /// The MCAP and Rerun loggers, in the logger stage (stopped last, so they record the shutdown
@@ -23,5 +24,36 @@ pub fn spawn_loggers(sup: &mut Supervisor, cfg: &Config) {
             false,
             move |ctx| rerun_log::run(ctx, rerun.clone(), name.clone()),
         );
+    }
+}
+
+/// The vehicle link (with its GCS routes), in the link stage; restarted with backoff, critical
+/// as configured. Returns the handle other actors send through.
+pub fn spawn_vehicle(sup: &mut Supervisor, cfg: &Config) -> Option<VehicleHandle> {
+    let v = cfg.vehicle.as_ref()?;
+    let (link, handle) = VehicleLink::new(v.clone(), cfg.route.clone());
+    let link = std::sync::Arc::new(link);
+    sup.spawn(
+        "vehicle",
+        Stage::Link,
+        Restart::Backoff,
+        v.critical,
+        move |ctx| {
+            let link = link.clone();
+            async move { link.run(ctx).await }
+        },
+    );
+    Some(handle)
+}
+
+/// Inputs from outside: the mocap client (feeding ODOMETRY to the vehicle when there is one).
+pub fn spawn_sources(sup: &mut Supervisor, cfg: &Config, vehicle: Option<&VehicleHandle>) {
+    if let Some(m) = &cfg.mocap {
+        let (sys, comp) = cfg
+            .vehicle
+            .as_ref()
+            .map(|v| (v.target_system, v.target_component))
+            .unwrap_or((1, 1));
+        mocap::spawn(sup, m.clone(), vehicle.cloned(), sys, comp);
     }
 }
