@@ -155,7 +155,7 @@ impl RtkRelay {
                 let l = TcpListener::bind(addr)
                     .await
                     .map_err(|e| format!("rtk listen on {addr}: {e}"))?;
-                let _ = self.local_addr.send(l.local_addr().ok());
+                self.local_addr.send_replace(l.local_addr().ok());
                 Some(Arc::new(l))
             }
             _ => None,
