@@ -1,5 +1,6 @@
 //! Which actors a config starts, and in which stage.
 
+use parcelgcs_actors::rtk::RtkRelay;
 use parcelgcs_actors::supervisor::{Restart, Stage, Supervisor};
 use parcelgcs_actors::vehicle::{VehicleHandle, VehicleLink};
 use parcelgcs_actors::{mcap_log, mocap, rerun_log};
@@ -46,8 +47,18 @@ pub fn spawn_vehicle(sup: &mut Supervisor, cfg: &Config) -> Option<VehicleHandle
     Some(handle)
 }
 
-/// Inputs from outside: the mocap client (feeding ODOMETRY to the vehicle when there is one).
+/// Inputs from outside: the mocap client (feeding ODOMETRY to the vehicle when there is one) and
+/// the RTK correction relay (GPS_RTCM_DATA to the vehicle).
 pub fn spawn_sources(sup: &mut Supervisor, cfg: &Config, vehicle: Option<&VehicleHandle>) {
+    if let (Some(rtk), Some(v)) = (&cfg.rtk, vehicle) {
+        let relay = std::sync::Arc::new(RtkRelay::new(rtk.clone(), std::sync::Arc::new(v.clone())));
+        sup.spawn("rtk", Stage::Source, Restart::Backoff, false, move |ctx| {
+            let relay = relay.clone();
+            async move { relay.run(ctx).await }
+        });
+    } else if cfg.rtk.is_some() {
+        tracing::warn!("[rtk] is configured but there is no [vehicle] to relay to: not started");
+    }
     if let Some(m) = &cfg.mocap {
         let (sys, comp) = cfg
             .vehicle
