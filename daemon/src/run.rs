@@ -44,6 +44,7 @@ async fn run_async(cfg: parcelgcs_config::Config, log_layer: BusLogLayer) -> any
     crate::wiring::spawn_loggers(&mut sup, &cfg);
     let vehicle = crate::wiring::spawn_vehicle(&mut sup, &cfg);
     crate::wiring::spawn_sources(&mut sup, &cfg, vehicle.as_ref());
+    crate::wiring::spawn_control(&mut sup, &cfg, vehicle.as_ref(), backoff);
     info!(vehicle = %cfg.daemon.vehicle_name, "parcelgcs running");
 
     let mut sigint = signal(SignalKind::interrupt()).context("install SIGINT handler")?;

@@ -1,7 +1,8 @@
 //! Which actors a config starts, and in which stage.
 
+use parcelgcs_actors::battery::BatteryActor;
 use parcelgcs_actors::rtk::RtkRelay;
-use parcelgcs_actors::supervisor::{Restart, Stage, Supervisor};
+use parcelgcs_actors::supervisor::{Backoff, Restart, Stage, Supervisor};
 use parcelgcs_actors::vehicle::{VehicleHandle, VehicleLink};
 use parcelgcs_actors::{mcap_log, mocap, rerun_log};
 use parcelgcs_config::Config;
@@ -66,5 +67,28 @@ pub fn spawn_sources(sup: &mut Supervisor, cfg: &Config, vehicle: Option<&Vehicl
             .map(|v| (v.target_system, v.target_component))
             .unwrap_or((1, 1));
         mocap::spawn(sup, m.clone(), vehicle.cloned(), sys, comp);
+    }
+}
+
+/// Decisions: battery safety from the modules' power boards. Critical: its failures are
+/// escalated (never silent); it restarts with backoff, its latched policy state kept.
+pub fn spawn_control(
+    sup: &mut Supervisor,
+    cfg: &Config,
+    vehicle: Option<&VehicleHandle>,
+    backoff: Backoff,
+) {
+    if let Some(b) = &cfg.battery {
+        let actor = std::sync::Arc::new(BatteryActor::new(b.clone(), vehicle.cloned(), backoff));
+        sup.spawn(
+            "battery",
+            Stage::Control,
+            Restart::Backoff,
+            true,
+            move |ctx| {
+                let actor = actor.clone();
+                async move { actor.run(ctx).await }
+            },
+        );
     }
 }
