@@ -15,8 +15,8 @@ use std::path::PathBuf;
 use parcelgcs_config::{
     BatteryAction, BatteryConfig, BatteryModuleConfig, Compression, Config, DaemonConfig,
     McapConfig, MocapConfig, MocapMode, OdometryFrame, OffboardAbort, OffboardConfig,
-    OffboardEngage, RerunConfig, RouteConfig, RtkConfig, SigningConfig,
-    Stamping, SupervisorConfig, UpAxis, VehicleConfig, parse,
+    OffboardEngage, RerunConfig, RouteConfig, RtkConfig, SigningConfig, Stamping, SupervisorConfig,
+    UpAxis, VehicleConfig, parse,
 };
 use toml::Value;
 

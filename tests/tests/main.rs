@@ -1,8 +1,8 @@
 //! End-to-end and interop tests: one binary, a module per area.
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
-mod mavlink_interop;
-mod rtk;
-mod mocap;
 mod battery;
+mod mavlink_interop;
+mod mocap;
 mod offboard;
+mod rtk;

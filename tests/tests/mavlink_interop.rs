@@ -174,7 +174,11 @@ impl PtyPair {
             assert!(t0.elapsed() < EVENT_TIMEOUT, "socat made no pty pair");
             std::thread::yield_now();
         }
-        Self { child, a: a.display().to_string(), b: b.display().to_string() }
+        Self {
+            child,
+            a: a.display().to_string(),
+            b: b.display().to_string(),
+        }
     }
 }
 
@@ -192,7 +196,10 @@ async fn the_link_runs_over_a_serial_port_too() {
     let mut px4 = Peer::start("fake_px4.py", &["vehicle", "60", "0", &pty.a]);
     px4.next().await;
     let bus = Bus::new(Clock::new(), BusCapacity::default());
-    let cfg = VehicleConfig::new(MavAddress::Serial { path: pty.b.clone(), baud: 57600 });
+    let cfg = VehicleConfig::new(MavAddress::Serial {
+        path: pty.b.clone(),
+        baud: 57600,
+    });
     let (link, handle) = VehicleLink::new(cfg, Vec::new());
     let link = Arc::new(link);
     let mut links = bus.subscribe::<LinkEvent>();
@@ -201,7 +208,10 @@ async fn the_link_runs_over_a_serial_port_too() {
         let link = link.clone();
         async move { link.run(ctx).await }
     });
-    assert!(within(links.recv()).await.unwrap().msg.up, "heartbeat over the pty");
+    assert!(
+        within(links.recv()).await.unwrap().msg.up,
+        "heartbeat over the pty"
+    );
     px4.wait_event("gcs_heartbeat").await;
     let outcome = handle
         .command(CommandRequest {
