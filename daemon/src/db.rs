@@ -85,15 +85,7 @@ fn run_build(args: &BuildArgs) -> anyhow::Result<()> {
         std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
     }
     let mut db = GainsDb::open(&path).with_context(|| format!("opening {}", path.display()))?;
-    let catalog = ParcelArgs {
-        platform: None,
-        length_m: None,
-        width_m: None,
-        height_m: None,
-        mass_kg: None,
-        catalog: args.catalog.clone(),
-    }
-    .catalog()?;
+    let catalog = crate::parcel::load_catalog(args.catalog.as_deref())?;
     let mut cfg = BuildConfig::default_with(catalog);
     cfg.rule = args.rule.rule();
     if let Some(t) = args.threads {

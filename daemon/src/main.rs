@@ -5,6 +5,7 @@ mod analyze;
 mod db;
 mod demo;
 mod logging;
+mod parcel;
 mod plan;
 mod run;
 mod sim;

@@ -5,9 +5,11 @@ use std::net::SocketAddr;
 use std::path::PathBuf;
 
 use anyhow::{Context as _, bail};
-use parcelgcs_airframe::{Catalog, PlanSettings, Platform, export, plan};
+use parcelgcs_airframe::{PlanSettings, export, plan};
 use parcelgcs_config::MavAddress;
 use parcelgcs_sim::sitl::{ServeOptions, SitlConfig, serve};
+
+use crate::parcel::{TablePlatform, load_catalog};
 
 #[derive(Debug, clap::Args)]
 pub struct SimArgs {
@@ -15,8 +17,8 @@ pub struct SimArgs {
     #[arg(long, conflicts_with = "platform")]
     pub plan: Option<PathBuf>,
     /// One of the paper's Table 1 platforms, planned with the default catalog.
-    #[arg(long, value_parser = ["A", "B", "C", "D"])]
-    pub platform: Option<String>,
+    #[arg(long, value_enum, ignore_case = true)]
+    pub platform: Option<TablePlatform>,
     /// Where the vehicle talks: `udpout:HOST:PORT` sends to a ground station (as PX4 SITL sends
     /// to 14540), `udpin:ADDR:PORT` waits for one to speak first.
     #[arg(long, default_value = "udpout:127.0.0.1:14540")]
@@ -30,13 +32,8 @@ pub fn run(args: &SimArgs) -> anyhow::Result<()> {
     let drone = match (&args.plan, &args.platform) {
         (Some(dir), _) => export::read_drone(dir)?,
         (None, p) => {
-            let platform = match p.as_deref().unwrap_or("A") {
-                "A" => Platform::A,
-                "B" => Platform::B,
-                "C" => Platform::C,
-                _ => Platform::D,
-            };
-            let catalog = Catalog::default_catalog().context("default module catalog")?;
+            let platform = p.unwrap_or(TablePlatform::A).platform();
+            let catalog = load_catalog(None)?;
             plan(&platform.parcel(), &catalog, &PlanSettings::default())
                 .context("plan the platform")?
                 .drone()

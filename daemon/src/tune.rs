@@ -6,22 +6,13 @@
 
 use std::path::PathBuf;
 
+pub use crate::parcel::ParcelArgs;
 use anyhow::{Context, bail};
-use parcelgcs_airframe::{AssembledDrone, Catalog, Parcel, PlanSettings, Platform, plan};
+use parcelgcs_airframe::AssembledDrone;
 use parcelgcs_sim::params::{ParamStore, ParamValue};
 use parcelgcs_sim::tune::validate::{Validation, ValidationConfig, validate};
 use parcelgcs_sim::tune::zn::{SearchConfig, ZnRule};
 use parcelgcs_sim::tune::{DroneTune, tune_drone};
-
-/// A parcel of the paper's Table 1.
-#[derive(clap::ValueEnum, Clone, Copy, Debug, PartialEq, Eq)]
-#[value(rename_all = "UPPER")]
-pub enum TablePlatform {
-    A,
-    B,
-    C,
-    D,
-}
 
 /// The Ziegler–Nichols rule.
 #[derive(clap::ValueEnum, Clone, Copy, Debug, PartialEq, Eq)]
@@ -41,75 +32,6 @@ impl RuleArg {
             RuleArg::SomeOvershoot => ZnRule::SomeOvershoot,
             RuleArg::NoOvershoot => ZnRule::NoOvershoot,
         }
-    }
-}
-
-/// The parcel: a Table 1 platform and/or its measurements.
-#[derive(clap::Args, Debug, Clone)]
-pub struct ParcelArgs {
-    /// Table 1's parcel; the size and mass options override its figures.
-    #[arg(long, value_enum, ignore_case = true)]
-    pub platform: Option<TablePlatform>,
-    /// Parcel length, metres.
-    #[arg(long)]
-    pub length_m: Option<f64>,
-    /// Parcel width, metres.
-    #[arg(long)]
-    pub width_m: Option<f64>,
-    /// Parcel height, metres.
-    #[arg(long)]
-    pub height_m: Option<f64>,
-    /// Parcel mass, kilograms.
-    #[arg(long)]
-    pub mass_kg: Option<f64>,
-    /// Module catalog (TOML); the built-in default catalog without it.
-    #[arg(long)]
-    pub catalog: Option<PathBuf>,
-}
-
-impl ParcelArgs {
-    pub fn catalog(&self) -> anyhow::Result<Catalog> {
-        match &self.catalog {
-            Some(p) => {
-                let text = std::fs::read_to_string(p)
-                    .with_context(|| format!("reading catalog {}", p.display()))?;
-                Catalog::from_toml_str(&text).with_context(|| format!("catalog {}", p.display()))
-            }
-            None => Catalog::default_catalog().context("the built-in catalog"),
-        }
-    }
-
-    pub fn parcel(&self) -> anyhow::Result<Parcel> {
-        let base = self.platform.map(|p| {
-            match p {
-                TablePlatform::A => Platform::A,
-                TablePlatform::B => Platform::B,
-                TablePlatform::C => Platform::C,
-                TablePlatform::D => Platform::D,
-            }
-            .dimensions()
-        });
-        let pick = |given: Option<f64>, from: Option<f64>, name: &str| -> anyhow::Result<f64> {
-            match given.or(from) {
-                Some(v) => Ok(v),
-                None => bail!("--{name} is required without --platform"),
-            }
-        };
-        Ok(Parcel::uniform(
-            pick(self.length_m, base.map(|b| b.0), "length-m")?,
-            pick(self.width_m, base.map(|b| b.1), "width-m")?,
-            pick(self.height_m, base.map(|b| b.2), "height-m")?,
-            pick(self.mass_kg, base.map(|b| b.3), "mass-kg")?,
-        ))
-    }
-
-    /// The planned drone.
-    pub fn drone(&self) -> anyhow::Result<AssembledDrone> {
-        let parcel = self.parcel()?;
-        let catalog = self.catalog()?;
-        Ok(plan(&parcel, &catalog, &PlanSettings::default())
-            .context("planning the drone")?
-            .drone())
     }
 }
 
