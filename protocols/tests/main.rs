@@ -3,5 +3,6 @@
 
 mod common;
 mod dronecan;
+mod mav;
 mod natnet;
 mod rtcm;
