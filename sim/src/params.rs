@@ -157,6 +157,12 @@ fn definitions() -> Vec<Def> {
         // EKF2 external vision.
         f("EKF2_EV_DELAY", 0.0, 0.0, 300.0, "ms"),
         i("EKF2_EV_CTRL", 15, 0.0, 15.0),
+        // Height reference (ekf2_params.c: 0 baro, 1 GNSS, 2 range sensor, 3 vision; default 1,
+        // reboot required). With mocap, 3 keeps EKF2's height on the vision frame; any other value
+        // makes vision height an aid fused against that sensor's datum. Held for the PARAM
+        // protocol and the mocap actor's EKF2 check: the stand-in estimator (estimator.rs) always
+        // fuses vision position, height included, and models no height-reference choice.
+        i("EKF2_HGT_REF", 1, 0.0, 3.0),
         i("EKF2_GPS_CTRL", 7, 0.0, 15.0),
         f("EKF2_GPS_DELAY", 110.0, 0.0, 300.0, "ms"),
         f("EKF2_EVP_NOISE", 0.1, 0.01, 1e6, "m"),
@@ -377,6 +383,10 @@ mod tests {
         assert_eq!(s.get("MPC_THR_HOVER"), Some(ParamValue::Float(0.5)));
         assert_eq!(s.get("CA_ROTOR11_KM"), Some(ParamValue::Float(0.05)));
         assert_eq!(s.get("COM_OBL_RC_ACT"), Some(ParamValue::Int32(0)));
+        // The external-vision parameters the mocap actor checks (ekf2_params.c defaults).
+        assert_eq!(s.get("EKF2_EV_DELAY"), Some(ParamValue::Float(0.0)));
+        assert_eq!(s.get("EKF2_EV_CTRL"), Some(ParamValue::Int32(15)));
+        assert_eq!(s.get("EKF2_HGT_REF"), Some(ParamValue::Int32(1)));
         let names: Vec<&str> = s.iter().map(|p| p.name.as_str()).collect();
         let mut sorted = names.clone();
         sorted.sort();
