@@ -33,6 +33,7 @@ use serde::{Deserialize, Serialize};
 pub use address::{AddressError, MavAddress, Protocol, Resource};
 pub use check::Claim;
 pub use error::{ConfigError, ConfigErrors, Violation};
+pub use sections::Iceoryx2Config;
 pub use sections::{
     BatteryAction, BatteryConfig, BatteryModuleConfig, BodySelector, CanAddress, CanAddressError,
     Compression, DaemonConfig, McapConfig, MocapConfig, MocapMode, OdometryFrame, RerunConfig,
@@ -40,6 +41,7 @@ pub use sections::{
     SupervisorConfig, UpAxis, VehicleConfig,
 };
 pub use sections::{OffboardAbort, OffboardConfig, OffboardEngage};
+pub use sections::{ZenohConfig, ZenohMode};
 
 use check::Scope;
 use source::Source;
@@ -75,6 +77,12 @@ pub struct Config {
     /// `[offboard]`: no offboard actor when absent.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub offboard: Option<OffboardConfig>,
+    /// `[zenoh]`: no Zenoh bridge when absent.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub zenoh: Option<ZenohConfig>,
+    /// `[iceoryx2]`: no shared-memory publishing when absent.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub iceoryx2: Option<Iceoryx2Config>,
 }
 
 /// Values put in for required keys that are missing, only so that the rest of their section
@@ -161,6 +169,12 @@ impl Config {
         }
         if let Some(offboard) = &self.offboard {
             offboard.validate(&mut Scope::new("offboard", &mut out));
+        }
+        if let Some(zenoh) = &self.zenoh {
+            zenoh.validate(&mut Scope::new("zenoh", &mut out));
+        }
+        if let Some(iox) = &self.iceoryx2 {
+            iox.validate(&mut Scope::new("iceoryx2", &mut out));
         }
         self.validate_claims(&mut out);
         out

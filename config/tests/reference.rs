@@ -14,9 +14,9 @@ use std::path::PathBuf;
 
 use parcelgcs_config::{
     BatteryAction, BatteryConfig, BatteryModuleConfig, Compression, Config, DaemonConfig,
-    McapConfig, MocapConfig, MocapMode, OdometryFrame, OffboardAbort, OffboardConfig,
-    OffboardEngage, RerunConfig, RouteConfig, RtkConfig, SigningConfig, Stamping, SupervisorConfig,
-    UpAxis, VehicleConfig, parse,
+    Iceoryx2Config, McapConfig, MocapConfig, MocapMode, OdometryFrame, OffboardAbort,
+    OffboardConfig, OffboardEngage, RerunConfig, RouteConfig, RtkConfig, SigningConfig, Stamping,
+    SupervisorConfig, UpAxis, VehicleConfig, ZenohConfig, ZenohMode, parse,
 };
 use toml::Value;
 
@@ -166,6 +166,19 @@ fn fully_populated() -> Config {
             battery_min_pct: 60,
             preflight_skip: vec!["batteries".into()],
         }),
+        zenoh: Some(ZenohConfig {
+            mode: ZenohMode::Client,
+            connect: vec!["tls/router.local:7447".into()],
+            listen: vec!["tcp/127.0.0.1:7448".into()],
+            config_file: Some(PathBuf::from("zenoh.json5")),
+            vehicle_name: Some("parcel7-remote".into()),
+        }),
+        iceoryx2: Some(Iceoryx2Config {
+            service_prefix: "lab/parcelgcs".into(),
+            history_size: 4,
+            subscriber_buffer: 32,
+            max_subscribers: 4,
+        }),
     }
 }
 
@@ -189,6 +202,8 @@ rigid_body = \"parcel\"
 [rtk]
 source = \"tcp:127.0.0.1:5000\"
 [offboard]
+[zenoh]
+[iceoryx2]
 ";
 
 fn to_value(config: &Config) -> Value {

@@ -8,6 +8,7 @@
 
 pub mod battery;
 pub mod daemon;
+pub mod iceoryx2;
 pub mod mcap;
 pub mod mocap;
 pub mod offboard;
@@ -16,9 +17,11 @@ pub mod route;
 pub mod rtk;
 pub mod supervisor;
 pub mod vehicle;
+pub mod zenoh;
 
 pub use battery::{BatteryAction, BatteryConfig, BatteryModuleConfig, CanAddress, CanAddressError};
 pub use daemon::DaemonConfig;
+pub use iceoryx2::Iceoryx2Config;
 pub use mcap::{Compression, McapConfig};
 pub use mocap::{BodySelector, MocapConfig, MocapMode, OdometryFrame, Stamping, UpAxis};
 pub use offboard::{OffboardAbort, OffboardConfig, OffboardEngage};
@@ -27,3 +30,4 @@ pub use route::RouteConfig;
 pub use rtk::{RtkConfig, RtkSource, RtkSourceError};
 pub use supervisor::SupervisorConfig;
 pub use vehicle::{SigningConfig, SigningKeyError, VehicleConfig};
+pub use zenoh::{ZenohConfig, ZenohMode};
