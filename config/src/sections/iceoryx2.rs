@@ -107,7 +107,11 @@ mod tests {
     fn errors(text: &str) -> Vec<String> {
         match crate::parse(text, "t.toml") {
             Ok(_) => Vec::new(),
-            Err(e) => e.0.iter().map(|e| format!("{}: {}", e.key, e.message)).collect(),
+            Err(e) => {
+                e.0.iter()
+                    .map(|e| format!("{}: {}", e.key, e.message))
+                    .collect()
+            }
         }
     }
 
@@ -119,7 +123,14 @@ mod tests {
 
     #[test]
     fn a_prefix_with_an_empty_segment_or_a_dot_is_refused() {
-        for bad in ["\"/parcelgcs\"", "\"a//b\"", "\"a/\"", "\"\"", "\"a.b\"", "\"a b\""] {
+        for bad in [
+            "\"/parcelgcs\"",
+            "\"a//b\"",
+            "\"a/\"",
+            "\"\"",
+            "\"a.b\"",
+            "\"a b\"",
+        ] {
             let e = errors(&format!("[iceoryx2]\nservice_prefix = {bad}\n"));
             assert_eq!(e.len(), 1, "{bad}: {e:?}");
             assert!(e[0].starts_with("iceoryx2.service_prefix: "), "{e:?}");
@@ -132,8 +143,10 @@ mod tests {
         let e = errors("[iceoryx2]\nhistory_size = 8\nsubscriber_buffer = 4\n");
         assert_eq!(
             e,
-            ["iceoryx2.history_size: 8 is more than subscriber_buffer (4): a subscriber could \
-              not hold the history"]
+            [
+                "iceoryx2.history_size: 8 is more than subscriber_buffer (4): a subscriber could \
+              not hold the history"
+            ]
         );
     }
 }
