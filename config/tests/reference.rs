@@ -167,7 +167,7 @@ fn fully_populated() -> Config {
             preflight_skip: vec!["batteries".into()],
         }),
         zenoh: Some(ZenohConfig {
-            mode: ZenohMode::Client,
+            mode: Some(ZenohMode::Client),
             connect: vec!["tls/router.local:7447".into()],
             listen: vec!["tcp/127.0.0.1:7448".into()],
             config_file: Some(PathBuf::from("zenoh.json5")),

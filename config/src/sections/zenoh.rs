@@ -48,8 +48,9 @@ impl ZenohMode {
 #[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct ZenohConfig {
-    /// `"peer"` or `"client"`.
-    pub mode: ZenohMode,
+    /// `"peer"` or `"client"`; the config file's mode (else Zenoh's default, peer) when absent.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub mode: Option<ZenohMode>,
     /// Endpoints to connect to, e.g. `tls/router.local:7447`.
     pub connect: Vec<String>,
     /// Endpoints to listen on (a peer that others connect to), e.g. `tcp/0.0.0.0:7447`.
@@ -75,7 +76,10 @@ impl ZenohConfig {
                 scope.element("listen", i).fail("", e);
             }
         }
-        if self.mode == ZenohMode::Client && self.connect.is_empty() && self.config_file.is_none() {
+        if self.mode == Some(ZenohMode::Client)
+            && self.connect.is_empty()
+            && self.config_file.is_none()
+        {
             scope.fail(
                 "connect",
                 "a client needs a router to connect to: give `connect` or a `config_file` that \
@@ -144,7 +148,7 @@ mod tests {
         assert_eq!(keys, ["zenoh.connect", "zenoh.listen[0]"], "{errors}");
         let ok = "[zenoh]\nmode = \"client\"\nconnect = [\"tls/127.0.0.1:7447\"]\n";
         let cfg = crate::parse(ok, "z.toml").unwrap();
-        assert_eq!(cfg.zenoh.map(|z| z.mode), Some(ZenohMode::Client));
+        assert_eq!(cfg.zenoh.and_then(|z| z.mode), Some(ZenohMode::Client));
     }
 
     #[test]
