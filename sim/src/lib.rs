@@ -18,6 +18,7 @@ pub mod params;
 #[cfg(feature = "sitl")]
 pub mod sitl;
 pub mod tune;
+pub mod ulog;
 pub mod vehicle;
 pub mod wind;
 
