@@ -7,6 +7,7 @@
 //! [`runner`] moves datagrams between a UDP socket and the logic and paces simulated time against
 //! the wall clock (real time or scaled).
 
+pub mod arena;
 pub mod logic;
 pub mod natnet;
 pub mod rtk_base;
@@ -15,4 +16,4 @@ pub mod runner;
 mod tests;
 
 pub use logic::{SitlConfig, SitlVehicle, VisionSource};
-pub use runner::{ServeOptions, SitlError, serve};
+pub use runner::{ServeOptions, SitlError, serve, serve_observed};

@@ -29,6 +29,8 @@ pub struct ServeOptions {
     pub speed: f64,
     /// Pacer period, wall time.
     pub tick: Duration,
+    /// Serial port or pty of the modules' power boards (SLCAN, [`super::power`]).
+    pub slcan: Option<std::path::PathBuf>,
 }
 
 impl Default for ServeOptions {
@@ -38,6 +40,7 @@ impl Default for ServeOptions {
             peer: None,
             speed: 1.0,
             tick: Duration::from_millis(4),
+            slcan: None,
         }
     }
 }
@@ -54,6 +57,10 @@ pub enum SitlError {
     },
     #[error("speed {speed} must be positive and finite")]
     BadSpeed { speed: f64 },
+    #[error("power boards: {0}")]
+    Power(#[from] super::power::PowerError),
+    #[error(transparent)]
+    Slcan(#[from] super::power::SlcanPortError),
 }
 
 /// Run the SITL vehicle until `shutdown` completes. `on_bound` is told the bound address first
@@ -65,12 +72,30 @@ pub async fn serve(
     on_bound: impl FnOnce(SocketAddr),
     shutdown: impl Future<Output = ()>,
 ) -> Result<(), SitlError> {
+    serve_observed(drone, config, options, on_bound, |_| {}, shutdown).await
+}
+
+/// [`serve`], with `observe` shown the vehicle after every pacer step (its truth for a mocap
+/// emulator, its state for a test). `observe` runs on the pacer's task: it must not block.
+pub async fn serve_observed(
+    drone: &AssembledDrone,
+    config: SitlConfig,
+    options: ServeOptions,
+    on_bound: impl FnOnce(SocketAddr),
+    mut observe: impl FnMut(&SitlVehicle),
+    shutdown: impl Future<Output = ()>,
+) -> Result<(), SitlError> {
     if !(options.speed.is_finite() && options.speed > 0.0) {
         return Err(SitlError::BadSpeed {
             speed: options.speed,
         });
     }
     let mut vehicle = SitlVehicle::new(drone, config)?;
+    let mut slcan = options
+        .slcan
+        .as_deref()
+        .map(super::power::SlcanPort::open)
+        .transpose()?;
     let socket = UdpSocket::bind(options.bind)
         .await
         .map_err(|source| SitlError::Socket {
@@ -94,6 +119,7 @@ pub async fn serve(
     loop {
         tokio::select! {
             _ = &mut shutdown => return Ok(()),
+            r = super::power::read_port(&mut slcan) => super::power::exchange(vehicle.power_mut(), &mut slcan, &r?)?,
             received = socket.recv_from(&mut buf) => {
                 let (n, from) = match received {
                     Ok(x) => x,
@@ -121,6 +147,8 @@ pub async fn serve(
                     continue;
                 }
                 let out = vehicle.advance(behind);
+                super::power::flush(vehicle.power_mut(), &mut slcan)?;
+                observe(&vehicle);
                 if let Some(to) = peer {
                     for m in out {
                         let bytes = encoder.encode(&m, 0);
