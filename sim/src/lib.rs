@@ -3,7 +3,7 @@
 //! them in-process as fast as the CPU allows; in `sitl/` (feature `sitl`, later), the I/O layer
 //! that runs the simulated vehicle over MAVLink. The daemon talks to it only over protocols.
 //!
-//! Map: [`dynamics`] (physics), [`wind`], [`fixtures`] (reference airframes), [`params`] (the PX4
+//! Map: [`dynamics`] (physics), [`wind`], [`fixtures`] (reference airframes), [`gps`] (the GNSS receiver), [`params`] (the PX4
 //! parameter store), [`control`] (the cascade), [`estimator`] (the EKF2 stand-in), [`vehicle`] (the flight
 //! controller: commander, navigator, cascade), [`lockstep`] (the in-process simulator), [`math`].
 
@@ -12,6 +12,7 @@ pub mod control;
 pub mod dynamics;
 pub mod estimator;
 pub mod fixtures;
+pub mod gps;
 pub mod lockstep;
 pub mod math;
 pub mod params;

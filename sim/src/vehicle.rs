@@ -19,7 +19,7 @@ use crate::control::position::{
 };
 use crate::control::rate::{RateController, RateGains};
 use crate::dynamics::MAX_ROTORS;
-use crate::estimator::{Estimate, Estimator, EstimatorConfig, ImuSample, VisionSample};
+use crate::estimator::{Estimate, Estimator, EstimatorConfig, GnssSample, ImuSample, VisionSample};
 use crate::math::{LowPass1, LowPass2p, yaw_of};
 use crate::params::{MAX_CA_ROTORS, ParamStore};
 use nalgebra::{UnitQuaternion, Vector3};
@@ -356,6 +356,11 @@ impl Vehicle {
 
     pub fn push_vision(&mut self, s: VisionSample) {
         self.estimator.push_vision(s);
+    }
+
+    /// A GNSS fix for the estimator (the SITL GPS module, `sitl::gps`).
+    pub fn push_gnss(&mut self, s: GnssSample) {
+        self.estimator.push_gnss(s);
     }
 
     fn offboard_available(&self) -> bool {
