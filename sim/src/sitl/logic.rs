@@ -143,6 +143,7 @@ pub struct SitlVehicle {
     transfer: MissionTransfer,
     consumed_mah: f64,
     last_time_us: u64,
+    logs: super::logs::LogServer,
 }
 
 /// The longest prefix of `s` that fits STATUSTEXT's 50 bytes without splitting a character
@@ -197,6 +198,7 @@ impl SitlVehicle {
             transfer: MissionTransfer::Idle,
             consumed_mah: 0.0,
             last_time_us: 0,
+            logs: super::logs::LogServer::new(),
         })
     }
 
@@ -838,6 +840,7 @@ impl SitlVehicle {
                 self.attitude_target(m)
             }
             MavMessage::ODOMETRY(o) if self.config.vision == VisionSource::External => {
+                self.logs.odometry(self.now_us(), o);
                 let q = UnitQuaternion::from_quaternion(Quaternion::new(
                     f64::from(o.q[0]),
                     f64::from(o.q[1]),
@@ -886,6 +889,13 @@ impl SitlVehicle {
             | MavMessage::MISSION_REQUEST_INT(_)
             | MavMessage::MISSION_REQUEST(_)
             | MavMessage::MISSION_CLEAR_ALL(_) => self.mission_message(msg, sys, comp),
+            MavMessage::LOG_REQUEST_LIST(_)
+            | MavMessage::LOG_REQUEST_DATA(_)
+            | MavMessage::LOG_REQUEST_END(_)
+            | MavMessage::LOG_ERASE(_) => {
+                let (system, component) = (self.config.system_id, self.config.component_id);
+                self.logs.handle(msg, system, component)
+            }
             _ => Vec::new(),
         }
     }
@@ -905,7 +915,10 @@ impl SitlVehicle {
             let (_, current_a, _) = self.battery();
             self.consumed_mah += current_a * 1000.0 * dt_h;
             self.last_time_us = self.now_us();
+            let mark = out.len();
             self.emit(&mut out);
+            self.logs.record(&self.sim, out.get(mark..).unwrap_or_default());
+            self.logs.poll(&mut out);
         }
         out
     }

@@ -9,6 +9,7 @@
 
 pub mod arena;
 pub mod logic;
+pub mod logs;
 pub mod natnet;
 pub mod rtk_base;
 pub mod runner;
