@@ -55,7 +55,7 @@ pub struct BatteryParams {
 }
 
 impl BatteryParams {
-    /// A 4S 5200 mAh pack as in the paper's kit: 4 × 6 mΩ cells plus wiring and connector,
+    /// A 4S 5200 mAh pack, the common size of a 450–500 class multicopter: 4 × 6 mΩ cells plus wiring and connector,
     /// 24 mΩ in all (a typical measured value for such packs); about 0.55 kg of cells at
     /// ~1 J/(g·K); a few hundredths of a W/K of cooling in the propeller's wash.
     pub fn lipo_4s_5200() -> Self {
@@ -67,6 +67,33 @@ impl BatteryParams {
             cooling_w_per_k: 0.8,
             ambient_c: 20.0,
         }
+    }
+
+    /// A LiPo pack of `cells` in series and `capacity_ah`, scaled from [`Self::lipo_4s_5200`]:
+    /// a cell's resistance goes inversely with its capacity (the same chemistry with more
+    /// electrode area in parallel: 6 mΩ at 5.2 Ah is 31 mΩ·Ah, and 1 Ah hobby cells measure
+    /// 20–35 mΩ), the heat capacity with the cells' mass (~0.1 kg per 4S Ah at ~1 J/(g·K)), the
+    /// cooling with their surface (mass to the 2/3).
+    pub fn lipo(cells: u32, capacity_ah: f64) -> Self {
+        let base = Self::lipo_4s_5200();
+        let cap = capacity_ah.max(1e-3);
+        let per_cell_ohm_ah =
+            base.internal_resistance_ohm / f64::from(base.cells) * base.capacity_ah;
+        let mass_ratio = (cap * f64::from(cells)) / (base.capacity_ah * f64::from(base.cells));
+        Self {
+            cells,
+            capacity_ah: cap,
+            internal_resistance_ohm: per_cell_ohm_ah / cap * f64::from(cells),
+            heat_capacity_j_per_k: base.heat_capacity_j_per_k * mass_ratio,
+            cooling_w_per_k: base.cooling_w_per_k * mass_ratio.powf(2.0 / 3.0),
+            ambient_c: base.ambient_c,
+        }
+    }
+
+    /// The pack the catalog's propulsion module carries (`battery_cells`,
+    /// `battery_capacity_mah`; the default catalog's is a 4S 1000 mAh).
+    pub fn from_catalog(module: &parcelgcs_airframe::catalog::PropulsionModule) -> Self {
+        Self::lipo(module.battery_cells, module.battery_capacity_mah / 1000.0)
     }
 }
 
@@ -169,6 +196,11 @@ impl BatteryModel {
     pub fn full_wh(&self) -> f64 {
         // 3.7 V nominal per LiPo cell.
         self.params.capacity_ah * 3.7 * f64::from(self.params.cells)
+    }
+
+    /// Charge drawn since the start, ampere-hours.
+    pub fn used_ah(&self) -> f64 {
+        self.used_ah
     }
 
     pub fn used_wh(&self) -> f64 {

@@ -32,15 +32,18 @@
 //!
 //! Known limits: no GNSS (no GPS_RAW_INT; GLOBAL_POSITION_INT is the local estimate projected
 //! about home), no MAVLink signing towards the peer, no COMMAND_INT,
-//! no MISSION_SET_CURRENT, no geofence/rally, a battery model that is only a rough drain.
+//! no MISSION_SET_CURRENT, no geofence/rally. The batteries (one per propulsion module, their
+//! UAVCAN power boards, PX4's four BATTERY_STATUS instances) are [`super::power`]'s.
 
 // PX4 still speaks several messages and frames the common dialect marks deprecated
 // (MAV_FRAME_BODY_NED = 8 for offboard, MISSION_REQUEST from older ground stations, the
 // *_INT global frames in mission items), so this module must too.
 #![allow(deprecated)]
 
+use super::power::{Power, PowerConfig};
+use super::runner::SitlError;
 use crate::control::position::TrajectorySetpoint;
-use crate::lockstep::{Sim, SimConfig, SimError};
+use crate::lockstep::{Sim, SimConfig};
 use crate::math::yaw_of;
 use crate::params::{ParamKind, ParamValue};
 use crate::vehicle::{CommandError, FlightMode, MissionItem, OffboardSetpoint};
@@ -65,8 +68,8 @@ pub struct SitlConfig {
     pub vision: VisionSource,
     pub system_id: u8,
     pub component_id: u8,
-    /// Pack capacity for the battery drain model, mAh.
-    pub battery_capacity_mah: f64,
+    /// The modules' batteries and power boards.
+    pub power: PowerConfig,
 }
 
 impl Default for SitlConfig {
@@ -76,7 +79,7 @@ impl Default for SitlConfig {
             vision: VisionSource::Internal,
             system_id: 1,
             component_id: 1,
-            battery_capacity_mah: 5000.0,
+            power: PowerConfig::default(),
         }
     }
 }
@@ -141,7 +144,7 @@ pub struct SitlVehicle {
     mission_current: Stream,
     mission_raw: Vec<MISSION_ITEM_INT_DATA>,
     transfer: MissionTransfer,
-    consumed_mah: f64,
+    power: Power,
     last_time_us: u64,
     logs: super::logs::LogServer,
 }
@@ -177,11 +180,12 @@ fn param_id_str(id: &mavlink::types::CharArray<16>) -> String {
 }
 
 impl SitlVehicle {
-    pub fn new(drone: &AssembledDrone, mut config: SitlConfig) -> Result<Self, SimError> {
+    pub fn new(drone: &AssembledDrone, mut config: SitlConfig) -> Result<Self, SitlError> {
         if config.vision == VisionSource::External {
             config.sim.mocap = None;
         }
         let sim = Sim::new(drone, config.sim.clone())?;
+        let power = Power::new(drone, &config.power)?;
         Ok(Self {
             sim,
             config,
@@ -196,7 +200,7 @@ impl SitlVehicle {
             mission_current: Stream::hz(1),
             mission_raw: Vec::new(),
             transfer: MissionTransfer::Idle,
-            consumed_mah: 0.0,
+            power,
             last_time_us: 0,
             logs: super::logs::LogServer::new(),
         })
@@ -208,6 +212,14 @@ impl SitlVehicle {
 
     pub fn sim_mut(&mut self) -> &mut Sim {
         &mut self.sim
+    }
+
+    pub fn power(&self) -> &Power {
+        &self.power
+    }
+
+    pub fn power_mut(&mut self) -> &mut Power {
+        &mut self.power
     }
 
     /// Whether the TIMESYNC filter has converged (ODOMETRY stamps are mapped from then on).
@@ -270,46 +282,6 @@ impl SitlVehicle {
                 MavState::MAV_STATE_STANDBY
             },
             mavlink_version: 3,
-        })
-    }
-
-    fn battery(&self) -> (f64, f64, f64) {
-        // A 4S pack: 16.8 V full, 14.0 V empty, linear in charge; current from rotor power ∝ u³.
-        let motors = self.sim.vehicle().motors();
-        let current_a: f64 = 0.5 + motors.iter().map(|u| 15.0 * u * u * u).sum::<f64>();
-        let remaining =
-            (1.0 - self.consumed_mah / self.config.battery_capacity_mah).clamp(0.0, 1.0);
-        (14.0 + 2.8 * remaining, current_a, remaining)
-    }
-
-    fn sys_status_msg(&self) -> MavMessage {
-        let (v, i, rem) = self.battery();
-        MavMessage::SYS_STATUS(SYS_STATUS_DATA {
-            voltage_battery: (v * 1000.0) as u16,
-            current_battery: (i * 100.0).min(32767.0) as i16,
-            battery_remaining: (rem * 100.0) as i8,
-            ..Default::default()
-        })
-    }
-
-    fn battery_msg(&self) -> MavMessage {
-        let (v, i, rem) = self.battery();
-        let mut voltages = [u16::MAX; 10];
-        for cell in voltages.iter_mut().take(4) {
-            *cell = (v / 4.0 * 1000.0) as u16;
-        }
-        MavMessage::BATTERY_STATUS(BATTERY_STATUS_DATA {
-            current_consumed: self.consumed_mah as i32,
-            energy_consumed: -1,
-            temperature: i16::MAX,
-            voltages,
-            current_battery: (i * 100.0).min(32767.0) as i16,
-            id: 0,
-            battery_function: MavBatteryFunction::MAV_BATTERY_FUNCTION_ALL,
-            mavtype: MavBatteryType::MAV_BATTERY_TYPE_LIPO,
-            battery_remaining: (rem * 100.0) as i8,
-            time_remaining: 0,
-            ..Default::default()
         })
     }
 
@@ -911,9 +883,8 @@ impl SitlVehicle {
             if self.now_us() == self.last_time_us {
                 break;
             }
-            let dt_h = (self.now_us() - self.last_time_us) as f64 / 3.6e9;
-            let (_, current_a, _) = self.battery();
-            self.consumed_mah += current_a * 1000.0 * dt_h;
+            let dt_s = (self.now_us() - self.last_time_us) as f64 * 1e-6;
+            self.power.step(&self.sim, dt_s);
             self.last_time_us = self.now_us();
             let mark = out.len();
             self.emit(&mut out);
@@ -929,8 +900,8 @@ impl SitlVehicle {
             out.push(self.heartbeat_msg());
         }
         if self.sys_status.due(now) {
-            out.push(self.sys_status_msg());
-            out.push(self.battery_msg());
+            out.push(self.power.sys_status_msg());
+            out.extend(self.power.battery_status_msgs());
         }
         if self.attitude.due(now) {
             out.push(self.attitude_msg());

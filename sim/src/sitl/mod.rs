@@ -11,6 +11,7 @@ pub mod arena;
 pub mod logic;
 pub mod logs;
 pub mod natnet;
+pub mod power;
 pub mod rtk_base;
 pub mod runner;
 #[cfg(test)]
