@@ -512,8 +512,8 @@ impl Estimator {
             st.q = UnitQuaternion::from_euler_angles(roll, pitch, yaw);
             st.p = m.position_ned_m;
             st.v = m.velocity_ned_m_s;
-            for i in 0..3 {
-                st.cov[i] = Matrix2::new(r_pos[i], 0.0, 0.0, r_vel);
+            for (c, r) in st.cov.iter_mut().zip(r_pos) {
+                *c = Matrix2::new(r, 0.0, 0.0, r_vel);
             }
             self.initialised = true;
             self.last_fusion_us = Some(self.delayed_time_us);
@@ -524,40 +524,42 @@ impl Estimator {
         let gated = (0..3).any(|i| {
             innov_p[i] * innov_p[i] > POSITION_GATE_SIGMA.powi(2) * (st.cov[i][(0, 0)] + r_pos[i])
         });
+        let mut use_position = true;
         if gated {
             self.counters.gnss_gated += 1;
             self.gnss_gated_in_a_row += 1;
-            if self.gnss_gated_in_a_row < GATE_RESET_COUNT {
-                return;
+            if self.gnss_gated_in_a_row >= GATE_RESET_COUNT {
+                // The fix jumped (3D → RTK fixed, or back) and stayed there: take it, as EKF2
+                // resets to GNSS after a run of `EKF2_GPS_P_GATE` rejections.
+                st.p = m.position_ned_m;
+                for (c, r) in st.cov.iter_mut().zip(r_pos) {
+                    *c = Matrix2::new(r, 0.0, 0.0, c[(1, 1)]);
+                }
+                self.counters.gnss_resets += 1;
+                self.gnss_gated_in_a_row = 0;
             }
-            // The fix jumped (3D → RTK fixed, or back) and stayed there: take it, as EKF2 resets
-            // to GNSS after `EKF2_GPS_P_GATE` rejections.
-            st.p = m.position_ned_m;
-            st.v = m.velocity_ned_m_s;
-            for i in 0..3 {
-                st.cov[i] = Matrix2::new(r_pos[i], 0.0, 0.0, r_vel);
-            }
-            self.counters.gnss_resets += 1;
+            // Either way the velocity is still fused (EKF2 gates position and velocity apart), so
+            // the estimate does not coast on the IMU alone while the position is refused.
+            use_position = false;
+        } else {
             self.gnss_gated_in_a_row = 0;
-            self.last_fusion_us = Some(self.delayed_time_us);
-            self.counters.gnss_fused += 1;
-            return;
         }
-        self.gnss_gated_in_a_row = 0;
         // The velocity innovation before this sample's update: what the IMU propagation got wrong
         // over the interval. A tilt error δ (world frame) makes the rotated specific force
         // (≈ −g down) err by δ × (0, 0, −g) = (−g δy, g δx, 0), so over the interval the velocity
         // drifts by that times the interval, and the innovation (its negative) gives δ back.
         let innov_v = m.velocity_ned_m_s - st.v;
-        for i in 0..3 {
+        for (i, r_p) in r_pos.iter().enumerate() {
             // Position, then velocity: two scalar updates of the [p, v] axis filter.
-            let c = st.cov[i];
-            let s = c[(0, 0)] + r_pos[i];
-            let k = Vector2::new(c[(0, 0)] / s, c[(1, 0)] / s);
-            let ip = m.position_ned_m[i] - st.p[i];
-            st.p[i] += k.x * ip;
-            st.v[i] += k.y * ip;
-            let c = Matrix2::new(1.0 - k.x, 0.0, -k.y, 1.0) * c;
+            let mut c = st.cov[i];
+            if use_position {
+                let s = c[(0, 0)] + r_p;
+                let k = Vector2::new(c[(0, 0)] / s, c[(1, 0)] / s);
+                let ip = m.position_ned_m[i] - st.p[i];
+                st.p[i] += k.x * ip;
+                st.v[i] += k.y * ip;
+                c = Matrix2::new(1.0 - k.x, 0.0, -k.y, 1.0) * c;
+            }
             let s = c[(1, 1)] + r_vel;
             let k = Vector2::new(c[(0, 1)] / s, c[(1, 1)] / s);
             let iv = m.velocity_ned_m_s[i] - st.v[i];

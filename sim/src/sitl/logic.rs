@@ -30,8 +30,12 @@
 //! from the peer ([`VisionSource::External`]), stamped through the TIMESYNC offset once converged
 //! and at arrival before, as PX4's `Timesync::sync_stamp`.
 //!
-//! Known limits: no GNSS (no GPS_RAW_INT; GLOBAL_POSITION_INT is the local estimate projected
-//! about home), no MAVLink signing towards the peer, no COMMAND_INT,
+//! GNSS: with a GPS module configured ([`SitlConfig::gps`]; none by default, as the paper's indoor
+//! drone), [`super::gps`] takes GPS_RTCM_DATA, streams GPS_RAW_INT and feeds the estimator;
+//! GLOBAL_POSITION_INT is the estimate projected about home either way (PX4 projects its local
+//! position about the EKF origin).
+//!
+//! Known limits: no MAVLink signing towards the peer, no COMMAND_INT,
 //! no MISSION_SET_CURRENT, no geofence/rally. The batteries (one per propulsion module, their
 //! UAVCAN power boards, PX4's four BATTERY_STATUS instances) are [`super::power`]'s.
 
@@ -68,6 +72,8 @@ pub struct SitlConfig {
     pub vision: VisionSource,
     pub system_id: u8,
     pub component_id: u8,
+    /// The GPS module (an RTK rover with a compass); `None`: no GNSS.
+    pub gps: Option<crate::gps::GpsConfig>,
     /// The modules' batteries and power boards.
     pub power: PowerConfig,
 }
@@ -79,16 +85,17 @@ impl Default for SitlConfig {
             vision: VisionSource::Internal,
             system_id: 1,
             component_id: 1,
+            gps: None,
             power: PowerConfig::default(),
         }
     }
 }
 
 /// PX4 SITL's default home, used to convert global mission items.
-const HOME_LAT_DEG: f64 = 47.397742;
-const HOME_LON_DEG: f64 = 8.545594;
-const HOME_ALT_M: f64 = 488.0;
-const EARTH_RADIUS_M: f64 = 6_371_000.0;
+pub(crate) const HOME_LAT_DEG: f64 = 47.397742;
+pub(crate) const HOME_LON_DEG: f64 = 8.545594;
+pub(crate) const HOME_ALT_M: f64 = 488.0;
+pub(crate) const EARTH_RADIUS_M: f64 = 6_371_000.0;
 
 /// PX4's magic number in COMPONENT_ARM_DISARM param2 that forces the action.
 const FORCE_MAGIC: f32 = 21196.0;
@@ -146,6 +153,7 @@ pub struct SitlVehicle {
     transfer: MissionTransfer,
     power: Power,
     last_time_us: u64,
+    gps: Option<super::gps::GpsModule>,
     logs: super::logs::LogServer,
 }
 
@@ -185,6 +193,7 @@ impl SitlVehicle {
             config.sim.mocap = None;
         }
         let sim = Sim::new(drone, config.sim.clone())?;
+        let gps = config.gps.clone().map(super::gps::GpsModule::new);
         let power = Power::new(drone, &config.power)?;
         Ok(Self {
             sim,
@@ -202,6 +211,7 @@ impl SitlVehicle {
             transfer: MissionTransfer::Idle,
             power,
             last_time_us: 0,
+            gps,
             logs: super::logs::LogServer::new(),
         })
     }
@@ -212,6 +222,11 @@ impl SitlVehicle {
 
     pub fn sim_mut(&mut self) -> &mut Sim {
         &mut self.sim
+    }
+
+    /// The GPS module, when one is configured.
+    pub fn gps(&self) -> Option<&super::gps::GpsModule> {
+        self.gps.as_ref()
     }
 
     pub fn power(&self) -> &Power {
@@ -861,6 +876,13 @@ impl SitlVehicle {
             | MavMessage::MISSION_REQUEST_INT(_)
             | MavMessage::MISSION_REQUEST(_)
             | MavMessage::MISSION_CLEAR_ALL(_) => self.mission_message(msg, sys, comp),
+            MavMessage::GPS_RTCM_DATA(m) => {
+                let now = self.now_us();
+                if let Some(gps) = self.gps.as_mut() {
+                    gps.on_rtcm(m, now);
+                }
+                Vec::new()
+            }
             MavMessage::LOG_REQUEST_LIST(_)
             | MavMessage::LOG_REQUEST_DATA(_)
             | MavMessage::LOG_REQUEST_END(_)
@@ -896,6 +918,9 @@ impl SitlVehicle {
 
     fn emit(&mut self, out: &mut Vec<MavMessage>) {
         let now = self.now_us();
+        if let Some(gps) = self.gps.as_mut() {
+            out.extend(gps.step(&mut self.sim));
+        }
         if self.heartbeat.due(now) {
             out.push(self.heartbeat_msg());
         }

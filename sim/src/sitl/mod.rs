@@ -8,6 +8,7 @@
 //! the wall clock (real time or scaled).
 
 pub mod arena;
+pub mod gps;
 pub mod logic;
 pub mod logs;
 pub mod natnet;
