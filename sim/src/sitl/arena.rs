@@ -15,7 +15,7 @@
 //!
 //! Known limits: the emulator samples the truth of the last pacer step, so a pose is up to one
 //! pacer tick (default 1 ms here) older than its exposure stamp says; one rigid body (the first of
-//! the emulator's `bodies`); unicast NatNet only (the emulator's limit).
+//! the emulator's `bodies`).
 
 use super::logic::{SitlConfig, VisionSource};
 use super::natnet::{self, BodyPose, EmulatorConfig, EmulatorError};
