@@ -63,6 +63,7 @@ plain_schema!(
     OffboardEvent,
     OffboardSetpoint,
     PreflightReport,
+    LogDownloadEvent,
 );
 
 /// The vehicle's heartbeat came or went.
@@ -651,4 +652,20 @@ pub struct PreflightItem {
 pub struct PreflightReport {
     pub passed: bool,
     pub items: Vec<PreflightItem>,
+}
+
+/// Progress of a flight-log download over MAVLink's log protocol: "listed", "progress", "done"
+/// (with the archived file's path in `detail`), "failed" (with why).
+#[derive(Debug, Clone, PartialEq, Serialize, JsonSchema)]
+pub struct LogDownloadEvent {
+    pub kind: String,
+    /// The log's id on the vehicle (the newest id for "listed").
+    pub id: u16,
+    /// The log's size, bytes.
+    pub size: u32,
+    /// Bytes received so far.
+    pub received: u32,
+    /// Requests after the first (lost chunks re-requested, timeouts).
+    pub rerequests: u32,
+    pub detail: String,
 }

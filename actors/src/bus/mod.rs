@@ -138,6 +138,7 @@ topics! {
     offboard_event: OffboardEvent => "/offboard/event",
     offboard_setpoint: OffboardSetpoint => "/offboard/setpoint",
     preflight_report: PreflightReport => "/offboard/preflight",
+    log_download: LogDownloadEvent => "/vehicle/log_download",
 }
 
 /// The typed bus. Cheap to clone: every clone publishes into the same channels.
