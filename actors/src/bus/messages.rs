@@ -64,6 +64,8 @@ plain_schema!(
     OffboardSetpoint,
     PreflightReport,
     LogDownloadEvent,
+    ConfiguratorEvent,
+    ParamUploadResult,
 );
 
 /// The vehicle's heartbeat came or went.
@@ -652,6 +654,35 @@ pub struct PreflightItem {
 pub struct PreflightReport {
     pub passed: bool,
     pub items: Vec<PreflightItem>,
+}
+
+/// What the configurator decided for a parcel: its plan, its gains (from the database or a fresh
+/// autotune), the files written, an upload's outcome.
+#[derive(Debug, Clone, PartialEq, Serialize, JsonSchema)]
+pub struct ConfiguratorEvent {
+    /// "plan", "gains", "autotune", "files", "upload", "failed".
+    pub kind: String,
+    /// The parcel's folder name (`parcel_500x500x80mm_420g_A`).
+    pub parcel: String,
+    /// One line on what was decided (modules, gains and confidence, files, upload counts, error).
+    pub detail: String,
+}
+
+/// One parameter's verdict after an upload to the vehicle (PARAM_SET, echo, read-back).
+#[derive(Debug, Clone, PartialEq, Serialize, JsonSchema)]
+pub struct ParamUploadResult {
+    pub name: String,
+    /// The value sent, as a number.
+    pub requested: f64,
+    /// MAV_PARAM_TYPE of the value sent (6 INT32, 9 REAL32).
+    pub param_type: u8,
+    /// "ok", "refused", "timed_out", "unknown".
+    pub status: String,
+    /// The value the vehicle last said it holds.
+    pub vehicle_value: Option<f64>,
+    pub sets_sent: u32,
+    pub reads_sent: u32,
+    pub detail: String,
 }
 
 /// Progress of a flight-log download over MAVLink's log protocol: "listed", "progress", "done"

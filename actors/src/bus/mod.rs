@@ -139,6 +139,8 @@ topics! {
     offboard_setpoint: OffboardSetpoint => "/offboard/setpoint",
     preflight_report: PreflightReport => "/offboard/preflight",
     log_download: LogDownloadEvent => "/vehicle/log_download",
+    configurator_event: ConfiguratorEvent => "/configurator/event",
+    param_upload_result: ParamUploadResult => "/configurator/param",
 }
 
 /// The typed bus. Cheap to clone: every clone publishes into the same channels.

@@ -151,8 +151,9 @@ pub fn mix_file(plan: &Plan) -> String {
     )
 }
 
-/// One parameter of the `.params` file.
-#[derive(Debug, Clone, PartialEq)]
+/// One parameter of the `.params` file (also what the configurator uploads; serialized as
+/// `{"Int": 4}` / `{"Real": 0.15}` in its JSON).
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
 pub enum ParamValue {
     Int(i32),
     Real(f32),
