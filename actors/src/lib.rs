@@ -9,8 +9,6 @@ pub mod battery;
 pub mod bus;
 pub mod clock;
 pub mod configurator;
-pub mod experiment;
-pub mod iox;
 pub mod log_layer;
 pub mod logdl;
 pub mod mcap_log;
@@ -21,7 +19,6 @@ pub mod rerun_log;
 pub mod rtk;
 pub mod supervisor;
 pub mod vehicle;
-pub mod zenoh_bridge;
 
 pub use bus::{AnyMessage, Bus, BusCapacity, Stamped, Topic};
 pub use clock::{Clock, MonoNs};
