@@ -1,10 +1,18 @@
 //! A Motive emulator: what OptiTrack Motive says over NatNet, fed from the simulator's ground
 //! truth, so the daemon's mocap path runs exactly as it would against the arena.
 //!
-//! It answers NAT_CONNECT with SERVERINFO (NatNet 4.1, its clock frequency, unicast), serves
-//! MODELDEF (the configured rigid bodies), ignores keep-alives, and streams FRAMEOFDATA (NatNet
-//! 4.1) to every client that connected, at 60–360 Hz (Motive's camera rates), from the socket
-//! the clients connected to (Motive's unicast mode, as NatNetClient.py receives it).
+//! It answers NAT_CONNECT with SERVERINFO (NatNet 4.1, its clock frequency, the transmission
+//! type), serves MODELDEF (the configured rigid bodies), ignores keep-alives, and streams
+//! FRAMEOFDATA (NatNet 4.1) at 60–360 Hz (Motive's camera rates) in one of Motive's two modes:
+//! - unicast: to every client that connected, from the socket the clients connected to (as
+//!   NatNetClient.py receives it);
+//! - multicast: to a group and data port ([`EmulatorConfig::multicast`], Motive's default is
+//!   239.255.42.99:1511), whether or not anyone connected, from a separate data socket, as Motive
+//!   does; SERVERINFO then says multicast, with the group and data port. The data socket is bound
+//!   to 127.0.0.1, which makes Linux send the group's datagrams out of the loopback interface
+//!   (a bound source address picks the multicast interface when IP_MULTICAST_IF is not set), with
+//!   TTL 0 and multicast loop on: they are delivered to this host's members on loopback and never
+//!   leave the machine.
 //!
 //! Timing, honestly stamped: a frame is "exposed" on the rate's grid (the pose source is sampled
 //! then), and sent `latency` (+ uniform jitter in `[0, jitter]`) later; its mid-exposure,
@@ -16,7 +24,8 @@
 //! Axes: the source gives NED poses of FRD bodies; they are streamed in Motive's Y-up frame
 //! (x, −z, y of NED) or Z-up (x, −y, −z), the inverse of what a NatNet client converts.
 //!
-//! Known limits: unicast only (no multicast group); one clock for all bodies; no markers,
+//! Known limits: multicast on the loopback interface only (a simulator has no arena network);
+//! one clock for all bodies; no markers,
 //! skeletons or assets in the frames; the pose source is sampled when the frame is due, not
 //! interpolated to the exact exposure instant.
 
@@ -28,7 +37,7 @@ use parcelgcs_protocols::natnet::{
 };
 use std::collections::VecDeque;
 use std::future::Future;
-use std::net::{Ipv4Addr, SocketAddr};
+use std::net::{Ipv4Addr, SocketAddr, SocketAddrV4};
 use std::time::Duration;
 use tokio::net::UdpSocket;
 use tokio::time::Instant;
@@ -61,6 +70,9 @@ pub struct EmulatorConfig {
     /// Ticks per second of the emulated high-resolution clock (Windows' QPC: 10 MHz).
     pub clock_frequency_hz: u64,
     pub seed: u64,
+    /// `None`: unicast (frames to each connected client). `Some(group:port)`: multicast to that
+    /// group and data port on the loopback interface, TTL 0.
+    pub multicast: Option<SocketAddrV4>,
 }
 
 impl Default for EmulatorConfig {
@@ -78,6 +90,7 @@ impl Default for EmulatorConfig {
             up: MotiveUp::Y,
             clock_frequency_hz: 10_000_000,
             seed: 1,
+            multicast: None,
         }
     }
 }
@@ -98,6 +111,8 @@ pub struct BodyPose {
 pub enum EmulatorError {
     #[error("rate {rate_hz} Hz is outside 60..=360")]
     BadRate { rate_hz: f64 },
+    #[error("{group} is not an IPv4 multicast group (224.0.0.0/4)")]
+    NotMulticast { group: Ipv4Addr },
     #[error("udp socket {addr}: {source}")]
     Socket {
         addr: SocketAddr,
@@ -132,6 +147,25 @@ struct Pending {
 /// frame's exposure (its argument: the frame number); `on_bound` is told the command address.
 pub async fn serve(
     config: EmulatorConfig,
+    source: impl FnMut(i32) -> Vec<BodyPose>,
+    on_bound: impl FnOnce(SocketAddr),
+    shutdown: impl Future<Output = ()>,
+) -> Result<(), EmulatorError> {
+    let socket = UdpSocket::bind(config.bind)
+        .await
+        .map_err(|source| EmulatorError::Socket {
+            addr: config.bind,
+            source,
+        })?;
+    serve_on(socket, config, source, on_bound, shutdown).await
+}
+
+/// [`serve`] on a command socket the caller bound (`config.bind` is then unused): a client can
+/// be pointed at the command port before the emulator starts, as at a Motive whose command port
+/// is known in advance. NAT_CONNECTs sent before the start wait in the socket and are answered.
+pub async fn serve_on(
+    socket: UdpSocket,
+    config: EmulatorConfig,
     mut source: impl FnMut(i32) -> Vec<BodyPose>,
     on_bound: impl FnOnce(SocketAddr),
     shutdown: impl Future<Output = ()>,
@@ -141,18 +175,16 @@ pub async fn serve(
             rate_hz: config.rate_hz,
         });
     }
-    let socket = UdpSocket::bind(config.bind)
-        .await
-        .map_err(|source| EmulatorError::Socket {
-            addr: config.bind,
-            source,
-        })?;
     let local = socket
         .local_addr()
         .map_err(|source| EmulatorError::Socket {
             addr: config.bind,
             source,
         })?;
+    let data = match config.multicast {
+        Some(to) => Some((multicast_sender(*to.ip()).await?, SocketAddr::V4(to))),
+        None => None,
+    };
     on_bound(local);
     let mut server_info = Vec::new();
     natnet::encode_server_info(
@@ -162,9 +194,11 @@ pub async fn serve(
             natnet_version: Version::V4_1,
             connection: Some(ConnectionInfo {
                 clock_frequency_hz: config.clock_frequency_hz,
-                data_port: local.port(),
-                multicast: false,
-                multicast_group: natnet::DEFAULT_MULTICAST_GROUP,
+                data_port: config.multicast.map_or(local.port(), |m| m.port()),
+                multicast: config.multicast.is_some(),
+                multicast_group: config
+                    .multicast
+                    .map_or(natnet::DEFAULT_MULTICAST_GROUP, |m| *m.ip()),
             }),
         },
         &mut server_info,
@@ -287,13 +321,35 @@ pub async fn serve(
                     p.frame.transmit_ticks = ticks(Instant::now());
                     out.clear();
                     natnet::encode_frame(&p.frame, Version::V4_1, &mut out)?;
-                    for c in &clients {
-                        let _ = socket.send_to(&out, *c).await;
+                    match &data {
+                        // Nobody joined yet is not an error: the group just has no members.
+                        Some((sender, group)) => {
+                            let _ = sender.send_to(&out, *group).await;
+                        }
+                        None => {
+                            for c in &clients {
+                                let _ = socket.send_to(&out, *c).await;
+                            }
+                        }
                     }
                 }
             }
         }
     }
+}
+
+/// The multicast data socket: bound to 127.0.0.1 (so the group's datagrams go out of the
+/// loopback interface), TTL 0 (never routed off the host), loop on (delivered to local members).
+async fn multicast_sender(group: Ipv4Addr) -> Result<UdpSocket, EmulatorError> {
+    if !group.is_multicast() {
+        return Err(EmulatorError::NotMulticast { group });
+    }
+    let addr = SocketAddr::from((Ipv4Addr::LOCALHOST, 0));
+    let err = |source| EmulatorError::Socket { addr, source };
+    let s = UdpSocket::bind(addr).await.map_err(err)?;
+    s.set_multicast_ttl_v4(0).map_err(err)?;
+    s.set_multicast_loop_v4(true).map_err(err)?;
+    Ok(s)
 }
 
 /// A body's pose from the simulator's truth (for a `source` closure).
@@ -319,6 +375,100 @@ pub fn motive_to_ned_attitude(up: MotiveUp, q: [f32; 4]) -> UnitQuaternion<f64> 
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// Motive's multicast mode on loopback: SERVERINFO names the group and data port, and the
+    /// frames reach a socket that joined the group on 127.0.0.1 (TTL 0: nothing leaves the host).
+    #[tokio::test]
+    async fn multicast_mode_streams_frames_to_the_group_on_loopback_and_says_so_in_serverinfo() {
+        let group = natnet::DEFAULT_MULTICAST_GROUP;
+        let member = std::net::UdpSocket::bind((Ipv4Addr::UNSPECIFIED, 0)).unwrap();
+        member
+            .join_multicast_v4(&group, &Ipv4Addr::LOCALHOST)
+            .unwrap();
+        member.set_nonblocking(true).unwrap();
+        let member = UdpSocket::from_std(member).unwrap();
+        let port = member.local_addr().unwrap().port();
+        let (tx, rx) = tokio::sync::oneshot::channel();
+        let (stop_tx, stop_rx) = tokio::sync::oneshot::channel::<()>();
+        let server = tokio::spawn(serve(
+            EmulatorConfig {
+                multicast: Some(SocketAddrV4::new(group, port)),
+                latency: Duration::from_millis(2),
+                ..EmulatorConfig::default()
+            },
+            |_| {
+                vec![BodyPose {
+                    id: 1,
+                    position_ned_m: Vector3::new(1.0, 2.0, -3.0),
+                    attitude: UnitQuaternion::identity(),
+                    tracked: true,
+                }]
+            },
+            move |a| {
+                let _ = tx.send(a);
+            },
+            async move {
+                let _ = stop_rx.await;
+            },
+        ));
+        let command = rx.await.unwrap();
+        let client = UdpSocket::bind((Ipv4Addr::LOCALHOST, 0)).await.unwrap();
+        let mut hello = Vec::new();
+        natnet::encode_connect(&natnet::ConnectRequest::ping(Version::V4_1), &mut hello).unwrap();
+        client.send_to(&hello, command).await.unwrap();
+        let mut buf = vec![0u8; 4096];
+        let wait = Duration::from_secs(10);
+        let n = tokio::time::timeout(wait, client.recv(&mut buf))
+            .await
+            .unwrap()
+            .unwrap();
+        let Ok(Message::ServerInfo(info)) = natnet::decode(&buf[..n], Version::V4_1) else {
+            panic!("SERVERINFO answers NAT_CONNECT");
+        };
+        let c = info.connection.unwrap();
+        assert!(c.multicast);
+        assert_eq!(c.multicast_group, group);
+        assert_eq!(c.data_port, port);
+        // Frames come to the group whether or not the member connected.
+        let (n, from) = tokio::time::timeout(wait, member.recv_from(&mut buf))
+            .await
+            .unwrap()
+            .unwrap();
+        assert!(from.ip().is_loopback(), "sent from loopback: {from}");
+        let Ok(Message::FrameOfData(f)) = natnet::decode(&buf[..n], Version::V4_1) else {
+            panic!("a FRAMEOFDATA on the group");
+        };
+        assert!(f.frame_number >= 1);
+        assert_eq!(f.rigid_bodies.len(), 1);
+        // NED (1, 2, -3) in Motive Y-up is (1, 3, 2), within the default sub-millimetre noise.
+        let p = f.rigid_bodies[0].position;
+        for (got, want) in p.iter().zip([1.0f32, 3.0, 2.0]) {
+            assert!((got - want).abs() < 0.01, "{p:?}");
+        }
+        stop_tx.send(()).unwrap();
+        server.await.unwrap().unwrap();
+    }
+
+    #[test]
+    fn a_unicast_address_is_refused_as_a_multicast_group() {
+        let rt = tokio::runtime::Builder::new_current_thread()
+            .enable_all()
+            .build()
+            .unwrap();
+        let r = rt.block_on(serve(
+            EmulatorConfig {
+                multicast: Some(SocketAddrV4::new(Ipv4Addr::LOCALHOST, 1511)),
+                ..EmulatorConfig::default()
+            },
+            |_| Vec::new(),
+            |_| {},
+            std::future::pending(),
+        ));
+        assert!(matches!(
+            r,
+            Err(EmulatorError::NotMulticast { group }) if group == Ipv4Addr::LOCALHOST
+        ));
+    }
 
     #[test]
     fn ned_poses_go_to_motive_axes_and_back() {
