@@ -9,6 +9,7 @@ pub mod battery;
 pub mod bus;
 pub mod clock;
 pub mod configurator;
+pub mod experiment;
 pub mod log_layer;
 pub mod logdl;
 pub mod mcap_log;

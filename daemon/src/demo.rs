@@ -1,58 +1,89 @@
 //! `parcelgcs demo`: the paper's indoor experiment (Table 2) on the built-in simulator, in one
-//! command. Plans the platform, starts the simulated vehicle on loopback, runs the daemon's
-//! actors in-process (bus, supervisor, vehicle link, MCAP and Rerun loggers, the offboard
-//! actor), runs the pre-flight check, flies Table 2, and prints the RMSE table and where the
-//! recordings are.
+//! command. Plans the platform (Table 1's A by default, or any parcel), looks its gains up in the
+//! shipped gains database, starts the simulated arena (`sim::sitl::arena`: the SITL vehicle on
+//! external vision and the Motive emulator streaming its truth over NatNet with 50 ms latency and
+//! the simulator's noise), and runs the daemon's side in process — bus, supervisor, MCAP and Rerun
+//! loggers, and `actors::experiment::fly` (vehicle link, mocap actor, verified parameter upload,
+//! the wait for the vehicle's TIMESYNC, pre-flight check, offboard actor). Prints the gains and
+//! their confidence, the upload, the pre-flight report, each phase, and the RMSE table with where
+//! the recordings are.
 //!
-//! Known limits (said in the output too): gains are PX4's defaults (the gains database is not
-//! wired here yet); the simulated vehicle's estimator uses its own internal vision source, so the
-//! Motive emulator and the mocap actor are not in the loop and the pre-flight items that need
-//! them (mocap, estimator vs mocap), the battery item (no CAN emulator) and the parameter item
-//! (no planned parameter list) are skipped by name, reported as skipped; the flight runs in
-//! real time (about 65 s), since the offboard stream runs on the wall clock.
+//! It runs in real time, about two minutes: the MCAP and Rerun writers run on blocking threads,
+//! which tokio's paused clock cannot drive, and the demo shows the flight as it happens. Of that,
+//! about 50 s is the wait for the vehicle's TIMESYNC filter: PX4 maps our ODOMETRY stamps only
+//! after 500 samples of its 10 Hz requests (before that it stamps poses at arrival, 50 ms late),
+//! and the demo says so while it waits. The end-to-end test flies the same call in lockstep time.
+//!
+//! Known limits: no CAN battery emulator runs, so the pre-flight's battery item is skipped by
+//! name (and reported as skipped); a parcel outside the gains database's hull is refused (tune it
+//! with `parcelgcs tune` first).
 
 use std::path::{Path, PathBuf};
-use std::sync::Arc;
 use std::time::Duration;
 
 use anyhow::{Context as _, bail};
 use parcelgcs_actors::analyze::{Source, Window};
-use parcelgcs_actors::bus::{OffboardEvent, VehicleState};
-use parcelgcs_actors::offboard::{OffboardActor, OffboardSettings};
-use parcelgcs_actors::supervisor::{Backoff, Restart, Stage, Supervisor};
-use parcelgcs_actors::vehicle::VehicleLink;
+use parcelgcs_actors::configurator::ParamStatus;
+use parcelgcs_actors::experiment::{self, ExperimentSettings, Progress};
+use parcelgcs_actors::offboard::OffboardSettings;
+use parcelgcs_actors::supervisor::{Backoff, Supervisor};
 use parcelgcs_actors::{Bus, BusCapacity, Clock};
-use parcelgcs_airframe::trajectory::Trajectory;
-use parcelgcs_airframe::{Catalog, PlanSettings, Platform, plan};
-use parcelgcs_config::{Config, MavAddress, OffboardConfig, VehicleConfig};
-use parcelgcs_sim::sitl::{ServeOptions, SitlConfig, serve};
+use parcelgcs_airframe::{PlanSettings, plan};
+use parcelgcs_config::{Config, MavAddress, MocapConfig, MocapMode, OffboardConfig, VehicleConfig};
+use parcelgcs_sim::sitl::arena::{self, ArenaConfig};
+
+use crate::parcel::{ParcelArgs, TablePlatform};
 
 #[derive(Debug, clap::Args)]
 pub struct DemoArgs {
-    /// One of the paper's Table 1 platforms.
-    #[arg(long, value_parser = ["A", "B", "C", "D"], default_value = "A")]
-    pub platform: String,
+    /// The parcel: Table 1's platform A without any option.
+    #[command(flatten)]
+    pub parcel: ParcelArgs,
     /// Where the recordings, report and plots go.
     #[arg(long, default_value = "demo-out")]
     pub out: PathBuf,
 }
 
 pub fn run(args: &DemoArgs) -> anyhow::Result<()> {
-    let platform = match args.platform.as_str() {
-        "A" => Platform::A,
-        "B" => Platform::B,
-        "C" => Platform::C,
-        _ => Platform::D,
+    let mut parcel = args.parcel.clone();
+    let measured = [
+        parcel.length_m,
+        parcel.width_m,
+        parcel.height_m,
+        parcel.mass_kg,
+    ];
+    if parcel.platform.is_none() && measured.iter().all(Option::is_none) {
+        parcel.platform = Some(TablePlatform::A);
+    }
+    let name = match parcel.platform {
+        Some(p) if measured.iter().all(Option::is_none) => format!("platform {p:?}"),
+        _ => "the given parcel".to_string(),
     };
-    let catalog = Catalog::default_catalog().context("default module catalog")?;
-    let drone = plan(&platform.parcel(), &catalog, &PlanSettings::default())
-        .context("plan the platform")?
-        .drone();
+    let planned = plan(
+        &parcel.parcel()?,
+        &parcel.catalog()?,
+        &PlanSettings::default(),
+    )
+    .context("plan the drone")?;
+    let gains = experiment::database_gains(&planned).context("gains from the database")?;
+    let g = &gains.gains;
     println!(
-        "parcelgcs demo: platform {} ({} rotors), PX4 default gains (gains database not wired in the demo)",
-        args.platform,
-        drone.rotors.len()
+        "parcelgcs demo: {name}, {} modules, {:.3} kg",
+        planned.modules(),
+        planned.drone().mass_kg
     );
+    println!(
+        "gains from the database ({} tuned rows, {} rule), confidence {:.2}:",
+        gains.rows,
+        g.rule,
+        g.confidence.unwrap_or(f64::NAN)
+    );
+    for (axis, a) in [("roll", &g.roll), ("pitch", &g.pitch)] {
+        println!(
+            "  {axis:<6} P {:.4}  I {:.4}  D {:.5}  (Ku {:.4}, Tu {:.4} s)",
+            a.p, a.i, a.d, a.ku, a.tu_s
+        );
+    }
     std::fs::create_dir_all(&args.out).with_context(|| format!("create {}", args.out.display()))?;
     let rt = tokio::runtime::Builder::new_multi_thread()
         .enable_all()
@@ -60,7 +91,8 @@ pub fn run(args: &DemoArgs) -> anyhow::Result<()> {
         .context("start the async runtime")?;
     let mcap_dir = args.out.join("mcap");
     let rerun_dir = args.out.join("rerun");
-    rt.block_on(fly(drone, &mcap_dir, &rerun_dir))?;
+    let drone = planned.drone();
+    rt.block_on(fly(drone, gains.params, &mcap_dir, &rerun_dir))?;
     let files = newest_mcap(&mcap_dir)?;
     println!("\nRMSE against the setpoint over the Lissajous loop (aligned at its start):");
     let json = args.out.join("report.json");
@@ -93,21 +125,59 @@ fn newest_mcap(dir: &Path) -> anyhow::Result<PathBuf> {
     best.map(|(_, p)| p).context("no mcap file was written")
 }
 
+fn print_progress(p: Progress<'_>) {
+    match p {
+        Progress::Heartbeat(s) => println!(
+            "vehicle: heartbeat from system {} ({})",
+            s.system_id, s.mode
+        ),
+        Progress::Uploaded(r) => {
+            println!(
+                "parameters uploaded and read back: {} of {} ok",
+                r.count(ParamStatus::Ok),
+                r.params.len()
+            );
+            println!(
+                "waiting for the vehicle's TIMESYNC window: PX4 maps our ODOMETRY stamps only after \
+                 500 samples of its 10 Hz requests (about 50 s); before that it would stamp the \
+                 50 ms old poses at arrival"
+            );
+        }
+        Progress::Timesync {
+            answered,
+            needed,
+            rtt_ms,
+        } => println!("  TIMESYNC {answered:>3}/{needed} answered (round trip {rtt_ms:.2} ms)"),
+        Progress::Preflight(r) => {
+            println!("pre-flight check:");
+            for i in &r.items {
+                println!(
+                    "  {:<10} {:<12} {}",
+                    i.name,
+                    format!("{:?}", i.status).to_lowercase(),
+                    i.detail
+                );
+            }
+        }
+        Progress::Phase(e) => println!("  t = {:5.1} s  {}  {}", e.t_s, e.phase, e.detail),
+    }
+}
+
 async fn fly(
     drone: parcelgcs_airframe::AssembledDrone,
+    upload: Vec<(String, parcelgcs_airframe::export::px4::ParamValue)>,
     mcap_dir: &Path,
     rerun_dir: &Path,
 ) -> anyhow::Result<()> {
-    // The simulated vehicle on loopback, port 0; it answers whoever speaks first.
-    let (addr_tx, addr_rx) = tokio::sync::oneshot::channel();
+    // The simulated arena on loopback, ports the OS picks.
+    let (arena_tx, arena_rx) = tokio::sync::oneshot::channel();
     let (stop_tx, stop_rx) = tokio::sync::oneshot::channel::<()>();
     let sim = tokio::spawn(async move {
-        serve(
+        arena::serve(
             &drone,
-            SitlConfig::default(),
-            ServeOptions::default(),
-            |local| {
-                let _ = addr_tx.send(local);
+            ArenaConfig::paper(),
+            move |a| {
+                let _ = arena_tx.send(a);
             },
             async {
                 let _ = stop_rx.await;
@@ -115,9 +185,13 @@ async fn fly(
         )
         .await
     });
-    let sim_addr = addr_rx
+    let arena = arena_rx
         .await
-        .context("the simulated vehicle did not start")?;
+        .context("the simulated arena did not start")?;
+    println!(
+        "arena: vehicle on udp {} (vision from ODOMETRY), Motive on udp {} (60 Hz, 50 ms latency)",
+        arena.vehicle, arena.motive
+    );
 
     let bus = Bus::new(Clock::new(), BusCapacity::default());
     let mut cfg = Config::default();
@@ -130,85 +204,28 @@ async fn fly(
     cfg.rerun.dir = rerun_dir.to_path_buf();
     let mut sup = Supervisor::new(bus.clone(), Backoff::default());
     crate::wiring::spawn_loggers(&mut sup, &cfg);
-    let (link, vehicle) =
-        VehicleLink::new(VehicleConfig::new(MavAddress::UdpOut(sim_addr)), Vec::new());
-    let link = Arc::new(link);
-    sup.spawn("vehicle", Stage::Link, Restart::Backoff, true, move |ctx| {
-        let link = link.clone();
-        async move { link.run(ctx).await }
-    });
 
-    // The `[offboard]` defaults (the paper's Table 2); the items whose sources the demo does
-    // not run are skipped by name and reported as skipped.
-    let offboard_cfg = OffboardConfig {
-        preflight_skip: ["mocap", "estimator", "batteries", "params"]
-            .map(String::from)
-            .to_vec(),
+    // The `[offboard]` defaults (the paper's Table 2); no CAN battery emulator runs here.
+    let (offboard, table2) = OffboardSettings::from_config(&OffboardConfig {
+        preflight_skip: vec!["batteries".into()],
         ..OffboardConfig::default()
+    });
+    let mocap = MocapConfig {
+        rigid_body: "parcel".into(),
+        server: "127.0.0.1".into(),
+        command_port: arena.motive.port(),
+        mode: MocapMode::Unicast,
+        ..MocapConfig::default()
     };
-    let (settings, table2) = OffboardSettings::from_config(&offboard_cfg);
-    let traj = Trajectory::new(table2).context("the Table 2 trajectory")?;
-    let (actor, offboard) = OffboardActor::new(settings, traj, vehicle);
-    let mut slot = Some(actor);
-    let mut events = bus.subscribe::<OffboardEvent>();
-    let mut states = bus.subscribe::<VehicleState>();
-    sup.spawn(
-        "offboard",
-        Stage::Control,
-        Restart::Never,
-        false,
-        move |ctx| {
-            let actor = slot.take();
-            async move {
-                match actor {
-                    Some(a) => a.run(ctx).await,
-                    None => Ok(()),
-                }
-            }
-        },
+    let mut settings = ExperimentSettings::new(
+        VehicleConfig::new(MavAddress::UdpOut(arena.vehicle)),
+        mocap,
+        offboard,
+        table2,
     );
+    settings.upload = upload;
+    let outcome = experiment::fly(&bus, &mut sup, settings, print_progress).await;
 
-    // Wait for the vehicle's heartbeat before the pre-flight check.
-    tokio::time::timeout(Duration::from_secs(10), states.recv())
-        .await
-        .context("no heartbeat from the simulated vehicle within 10 s")?
-        .map_err(|_| anyhow::anyhow!("bus closed"))?;
-    let report = offboard.start().await.context("start the offboard actor")?;
-    println!("pre-flight check:");
-    for i in &report.items {
-        println!(
-            "  {:<10} {:<12} {}",
-            i.name,
-            format!("{:?}", i.status).to_lowercase(),
-            i.detail
-        );
-    }
-    if !report.passed {
-        bail!("pre-flight check failed: arming refused");
-    }
-    let outcome = loop {
-        let ev = tokio::time::timeout(Duration::from_secs(120), events.recv())
-            .await
-            .context("the flight stalled")?
-            .map_err(|_| anyhow::anyhow!("bus closed"))?;
-        println!(
-            "  t = {:5.1} s  {}  {}",
-            ev.msg.t_s, ev.msg.phase, ev.msg.detail
-        );
-        if ev.msg.phase == "done" || ev.msg.phase == "aborted" {
-            break ev.msg;
-        }
-    };
-    // Let AUTO.LAND finish and disarm (it is already on the ground at the end of Table 2).
-    let _ = tokio::time::timeout(Duration::from_secs(10), async {
-        while let Ok(s) = states.recv().await {
-            if !s.msg.armed {
-                break;
-            }
-        }
-    })
-    .await;
-    drop(offboard);
     let shutdown = sup.shutdown(Duration::from_secs(10)).await;
     if !shutdown.stragglers.is_empty() {
         eprintln!(
@@ -217,9 +234,22 @@ async fn fly(
         );
     }
     let _ = stop_tx.send(());
-    let _ = sim.await;
-    if outcome.phase == "aborted" {
-        bail!("the flight was aborted: {}", outcome.detail);
+    match sim.await {
+        Ok(Ok(())) => {}
+        Ok(Err(e)) => eprintln!("parcelgcs demo: the arena stopped with: {e}"),
+        Err(e) => eprintln!("parcelgcs demo: the arena task failed: {e}"),
     }
-    Ok(())
+    match outcome {
+        Ok(o) => {
+            println!(
+                "flown: {} phases, {} setpoints, {} positions; TIMESYNC waited {:.1} s",
+                o.phases.len(),
+                o.flight.setpoints.len(),
+                o.flight.positions.len(),
+                o.timesync_wait.as_secs_f64()
+            );
+            Ok(())
+        }
+        Err(e) => bail!("the experiment did not fly: {e}"),
+    }
 }
