@@ -18,10 +18,14 @@
 //! paper's flight logs held; the default) or `/mocap/pose` (the motion capture's view). A file
 //! cut short by a kill is read up to its last complete record.
 //!
+//! Outdoor flights (the point-to-point mission on RTK GNSS, §IV.B) are [`outdoor`]'s: Fig. 14,
+//! cross-track error per leg and landing error from home.
+//!
 //! Plots are hand-written SVG (no plotting dependency): Fig. 11 (X, Y, Z vs time, each flight
 //! grey, the setpoint blue), Fig. 12 (mean RMSE bars with ±std whiskers, yaw on the right axis)
 //! and Fig. 13 (the 3D path in an isometric view).
 
+pub mod outdoor;
 pub mod svg;
 
 use std::f64::consts::{PI, TAU};

@@ -1,12 +1,14 @@
 //! The analysis plots as hand-written SVG: Fig. 11 (X, Y, Z vs time; flights grey, setpoint
 //! blue), Fig. 12 (mean RMSE with ±std whiskers; position on the left axis in cm, yaw on the
-//! right in degrees) and Fig. 13 (3D paths in an isometric view; flights grey, setpoint blue).
+//! right in degrees), Fig. 13 (3D paths in an isometric view; flights grey, setpoint blue) and
+//! Fig. 14 (the outdoor flights over the mission's path, the same view).
 //!
 //! Hand-written so the analysis needs no plotting or font dependency; the files open in any
 //! browser. Known limits: no tick labels beyond the axis ends, one fixed size.
 
 use std::fmt::Write as _;
 
+use super::outdoor::OutdoorFlight;
 use super::{Flight, Report};
 
 const W: f64 = 900.0;
@@ -197,6 +199,31 @@ pub fn fig12(report: &Report, title: &str) -> String {
 
 /// Fig. 13: 3D paths, isometric (North right-down, East left-down, up is up).
 pub fn fig13(flights: &[Flight], title: &str) -> String {
+    let data: Vec<_> = flights.iter().filter_map(windowed).collect();
+    let traces: Vec<Vec<[f64; 3]>> = data
+        .iter()
+        .map(|(p, _)| p.iter().map(|x| x.1).collect())
+        .collect();
+    let reference: Vec<[f64; 3]> = data
+        .first()
+        .map(|(_, sp)| sp.iter().map(|x| x.1).collect())
+        .unwrap_or_default();
+    iso_paths(&traces, &reference, title)
+}
+
+/// Fig. 14: the outdoor flights' 3D trajectories over the mission (flights grey, the mission's
+/// path blue: up at home, out to the far waypoint, back, down), isometric as Fig. 13. The paper
+/// draws one panel per platform; call once per platform.
+pub fn fig14(flights: &[OutdoorFlight], mission_path: &[[f64; 3]], title: &str) -> String {
+    let traces: Vec<Vec<[f64; 3]>> = flights
+        .iter()
+        .map(|f| f.track.iter().map(|x| x.1).collect())
+        .collect();
+    iso_paths(&traces, mission_path, title)
+}
+
+/// NED paths in an isometric view: each trace grey, the reference blue.
+fn iso_paths(traces: &[Vec<[f64; 3]>], reference: &[[f64; 3]], title: &str) -> String {
     let h = 640.0;
     let mut out = format!(
         r#"<svg xmlns="http://www.w3.org/2000/svg" width="{W}" height="{h}" viewBox="0 0 {W} {h}">"#
@@ -205,10 +232,11 @@ pub fn fig13(flights: &[Flight], title: &str) -> String {
     text(&mut out, W / 2.0, 20.0, title, "middle");
     let (c, s) = (30f64.to_radians().cos(), 30f64.to_radians().sin());
     let iso = |p: &[f64; 3]| ((p[0] - p[1]) * c, (p[0] + p[1]) * s + p[2]);
-    let data: Vec<_> = flights.iter().filter_map(windowed).collect();
-    let all: Vec<(f64, f64)> = data
+    let all: Vec<(f64, f64)> = traces
         .iter()
-        .flat_map(|(p, sp)| p.iter().chain(sp.iter()).map(|x| iso(&x.1)))
+        .flatten()
+        .chain(reference.iter())
+        .map(iso)
         .collect();
     let (ulo, uhi) = range(all.iter().map(|a| a.0));
     let (vlo, vhi) = range(all.iter().map(|a| a.1));
@@ -217,14 +245,12 @@ pub fn fig13(flights: &[Flight], title: &str) -> String {
         let (u, v) = iso(p);
         (40.0 + (u - ulo) * scale, 50.0 + (v - vlo) * scale)
     };
-    for (p, _) in &data {
-        let pts: Vec<_> = p.iter().map(|x| map(&x.1)).collect();
+    for t in traces {
+        let pts: Vec<_> = t.iter().map(map).collect();
         polyline(&mut out, &pts, GREY, 1.0);
     }
-    if let Some((_, sp)) = data.first() {
-        let pts: Vec<_> = sp.iter().map(|x| map(&x.1)).collect();
-        polyline(&mut out, &pts, BLUE, 2.0);
-    }
+    let pts: Vec<_> = reference.iter().map(map).collect();
+    polyline(&mut out, &pts, BLUE, 2.0);
     out.push_str("</svg>\n");
     out
 }

@@ -154,3 +154,178 @@ fn the_plots_are_svg_with_a_trace_per_flight_and_the_setpoint() {
     let f12 = svg::fig12(&rep, "Fig. 12");
     assert_eq!(f12.matches("<path").count(), 4, "four whiskers");
 }
+
+mod outdoor_flights {
+    use super::super::outdoor::*;
+    use super::super::svg;
+    use crate::mission::plan::{EARTH_RADIUS_M, Home};
+    use std::collections::BTreeMap;
+
+    const HOME: Home = Home {
+        lat_deg: 47.397742,
+        lon_deg: 8.545594,
+        alt_msl_m: 488.0,
+    };
+
+    fn global(n: f64, e: f64, up: f64) -> serde_json::Value {
+        let lat = HOME.lat_deg + (n / EARTH_RADIUS_M).to_degrees();
+        let lon =
+            HOME.lon_deg + (e / (EARTH_RADIUS_M * HOME.lat_deg.to_radians().cos())).to_degrees();
+        serde_json::json!({
+            "time_boot_ms": 0, "lat_deg": lat, "lon_deg": lon, "alt_msl_m": 488.0 + up,
+            "relative_alt_m": up, "vx_m_s": 0.0, "vy_m_s": 0.0, "vz_m_s": 0.0, "heading_deg": null
+        })
+    }
+
+    fn state(armed: bool, mode: &str) -> serde_json::Value {
+        serde_json::json!({ "system_id": 1, "component_id": 1, "armed": armed, "mode": mode,
+            "custom_mode": 0, "base_mode": 0, "system_status": 3, "autopilot": 12, "vehicle_type": 2 })
+    }
+
+    /// A synthetic log of `flights` paper missions (each armed in AUTO.MISSION) after one
+    /// arming in POSCTL that is not a mission: on the ground at home, a climb straight up, the
+    /// outbound leg 0.30 m right of the line with a 0.80 m overshoot past the far waypoint, the
+    /// return leg 0.20 m left of it, and a descent to (0.12, −0.05) m from home.
+    fn synthetic_outdoor_mcap(flights: usize) -> Vec<u8> {
+        let mission = OutdoorMission::default();
+        let [fn_, fe] = far_waypoint_ne(&HOME, &mission);
+        let len = fn_.hypot(fe);
+        let (dn, de) = (fn_ / len, fe / len);
+        let (rn, re) = (-de, dn);
+        let mut buf = std::io::Cursor::new(Vec::new());
+        {
+            let mut w = mcap::Writer::new(&mut buf).unwrap();
+            let schema = w.add_schema("x", "jsonschema", b"{}").unwrap();
+            let meta = BTreeMap::new();
+            let gp = w
+                .add_channel(schema, "/vehicle/global_position", "json", &meta)
+                .unwrap();
+            let st = w
+                .add_channel(schema, "/vehicle/state", "json", &meta)
+                .unwrap();
+            let mut t_ns = 1_000_000_000_000u64;
+            let mut seq = 0u32;
+            let mut put = |w: &mut mcap::Writer<_>, ch: u16, t: &mut u64, v: serde_json::Value| {
+                *t += 100_000_000;
+                let header = mcap::records::MessageHeader {
+                    channel_id: ch,
+                    sequence: seq,
+                    log_time: *t,
+                    publish_time: *t,
+                };
+                seq += 1;
+                w.write_to_known_channel(&header, &serde_json::to_vec(&v).unwrap())
+                    .unwrap();
+            };
+            // A hover test in POSCTL: armed, not a mission.
+            put(&mut w, st, &mut t_ns, state(true, "POSCTL"));
+            put(&mut w, gp, &mut t_ns, global(3.0, 3.0, 1.0));
+            put(&mut w, st, &mut t_ns, state(false, "POSCTL"));
+            for _ in 0..flights {
+                for _ in 0..5 {
+                    put(&mut w, gp, &mut t_ns, global(0.0, 0.0, 0.0));
+                }
+                put(&mut w, st, &mut t_ns, state(true, "AUTO.MISSION"));
+                for up in [0.0, 1.0, 2.0, 3.0] {
+                    put(&mut w, gp, &mut t_ns, global(0.0, 0.0, up));
+                }
+                let at = |s: f64, off: f64| (s * dn + off * rn, s * de + off * re);
+                for k in 0..=100 {
+                    let (n, e) = at(len * f64::from(k) / 100.0, 0.3);
+                    put(&mut w, gp, &mut t_ns, global(n, e, 5.0));
+                }
+                let (n, e) = at(len + 0.8, 0.3);
+                put(&mut w, gp, &mut t_ns, global(n, e, 5.0));
+                for k in (0..=100).rev() {
+                    let (n, e) = at(len * f64::from(k) / 100.0, -0.2);
+                    put(&mut w, gp, &mut t_ns, global(n, e, 5.0));
+                }
+                for up in [3.5, 1.5, 0.0, 0.0] {
+                    put(&mut w, gp, &mut t_ns, global(0.12, -0.05, up));
+                }
+                put(&mut w, st, &mut t_ns, state(false, "AUTO.LAND"));
+            }
+            w.finish().unwrap();
+        }
+        buf.into_inner()
+    }
+
+    #[test]
+    fn cross_track_overshoot_and_landing_error_of_a_synthetic_log_are_exact() {
+        let bytes = synthetic_outdoor_mcap(1);
+        let flights = flights_from_mcap("outdoor", &bytes, None).unwrap();
+        assert_eq!(flights.len(), 1, "the POSCTL hover is not a mission flight");
+        let f = &flights[0];
+        assert!(
+            (f.home.lat_deg - HOME.lat_deg).abs() < 1e-12,
+            "home from the vehicle"
+        );
+        let r = f.analyze(&OutdoorMission::default()).unwrap();
+        let (out, back) = (&r.legs[0], &r.legs[1]);
+        assert_eq!((out.leg, out.samples), ("out", 102));
+        assert_eq!((back.leg, back.samples), ("back", 101));
+        for (got, want) in [
+            (out.cross_track_rms_m, 0.3),
+            (out.cross_track_max_m, 0.3),
+            (out.cross_track_mean_m, 0.3),
+            (back.cross_track_rms_m, 0.2),
+            (back.cross_track_max_m, 0.2),
+            (r.overshoot_m, 0.8),
+            (r.altitude_rms_m, 0.0),
+            (r.landing_error_m, 0.13),
+            (r.landing_offset_ne_m[0], 0.12),
+            (r.landing_offset_ne_m[1], -0.05),
+        ] {
+            assert!((got - want).abs() < 1e-6, "{got} vs {want}: {r:?}");
+        }
+        let [n, e] = far_waypoint_ne(&HOME, &OutdoorMission::default());
+        assert!((n.hypot(e) - 50.0).abs() < 1e-4, "the far waypoint is 50 m out");
+        assert!(
+            (r.farthest_m - (n.hypot(e) + 0.8).hypot(0.3)).abs() < 1e-6,
+            "{r:?}"
+        );
+        let rep = analyze_outdoor(&flights, &OutdoorMission::default()).unwrap();
+        assert!(
+            rep.table()
+                .contains("| outdoor | 211 | 30.0 / 30.0 | 20.0 / 20.0 | 80.0 | 0.0 | 13.0 |"),
+            "{}",
+            rep.table()
+        );
+        let json = serde_json::to_value(&rep).unwrap();
+        assert_eq!(json["flights"][0]["legs"][1]["leg"], "back");
+        assert!((json["landing_error_m"]["mean"].as_f64().unwrap() - 0.13).abs() < 1e-6);
+    }
+
+    #[test]
+    fn every_mission_flight_of_a_log_is_found_and_drawn_over_the_mission() {
+        let bytes = synthetic_outdoor_mcap(3);
+        let flights = flights_from_mcap("day", &bytes, Some(HOME)).unwrap();
+        let names: Vec<_> = flights.iter().map(|f| f.name.as_str()).collect();
+        assert_eq!(names, ["day#1", "day#2", "day#3"]);
+        let rep = analyze_outdoor(&flights, &OutdoorMission::default()).unwrap();
+        assert!((rep.landing_error_m.mean - 0.13).abs() < 1e-6);
+        assert!(rep.landing_error_m.std.abs() < 1e-6);
+        let path = mission_path(&HOME, &OutdoorMission::default());
+        let f14 = svg::fig14(&flights, &path, "Fig. 14");
+        assert!(f14.starts_with("<svg") && f14.trim_end().ends_with("</svg>"));
+        assert_eq!(
+            f14.matches("<polyline").count(),
+            4,
+            "three flights and the mission"
+        );
+    }
+
+    #[test]
+    fn an_indoor_log_has_no_mission_flight() {
+        let bytes = super::synthetic_mcap([0.0; 4]);
+        assert!(
+            flights_from_mcap("indoor", &bytes, None)
+                .unwrap()
+                .is_empty()
+        );
+        assert!(matches!(
+            analyze_outdoor(&[], &OutdoorMission::default()),
+            Err(super::AnalyzeError::NoFlights)
+        ));
+    }
+}
