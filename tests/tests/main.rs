@@ -6,3 +6,4 @@ mod mavlink_interop;
 mod mocap;
 mod offboard;
 mod rtk;
+mod zenoh;
