@@ -5,5 +5,6 @@ mod battery;
 mod mavlink_interop;
 mod mocap;
 mod offboard;
+mod params;
 mod rtk;
 mod zenoh;
