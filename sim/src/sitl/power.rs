@@ -26,6 +26,9 @@
 //! instance in order of first arrival, up to four, and ignores the rest. All boards here speak
 //! first in board order at start, so **instances 0..3 are the first four boards of the list**
 //! (motors 1..4 with the default list); BATTERY_STATUS goes out with `id` = instance (0..3).
+//! (PX4's UAVCAN bridge stores the node id in `battery_status.id`, and what its MAVLink stream
+//! derives from that differs between versions; the instance is used here so the daemon's
+//! `mavlink_battery_id` table names 0..3.)
 //! SYS_STATUS reports the instance with the lowest remaining charge, as PX4's SYS_STATUS stream
 //! does.
 //!
