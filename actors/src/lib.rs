@@ -10,6 +10,7 @@ pub mod bus;
 pub mod clock;
 pub mod configurator;
 pub mod experiment;
+pub mod iox;
 pub mod log_layer;
 pub mod logdl;
 pub mod mcap_log;

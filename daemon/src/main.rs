@@ -7,6 +7,7 @@ mod demo;
 mod logging;
 mod parcel;
 mod plan;
+mod replay;
 mod run;
 mod sim;
 mod tune;
@@ -50,6 +51,8 @@ enum Command {
     Demo(demo::DemoArgs),
     /// RMSE of Table 2 flights against the setpoint (the paper's method), table, JSON, plots.
     Analyze(analyze::AnalyzeArgs),
+    /// A recorded flight (its MCAP files) into Rerun: an .rrd file or a live viewer.
+    Replay(replay::ReplayArgs),
     /// Work with config files.
     Config {
         #[command(subcommand)]
@@ -80,6 +83,13 @@ fn main() -> ExitCode {
             Ok(()) => ExitCode::SUCCESS,
             Err(e) => {
                 eprintln!("parcelgcs demo: {e:#}");
+                ExitCode::FAILURE
+            }
+        },
+        Command::Replay(args) => match replay::run(&args) {
+            Ok(()) => ExitCode::SUCCESS,
+            Err(e) => {
+                eprintln!("parcelgcs replay: {e:#}");
                 ExitCode::FAILURE
             }
         },

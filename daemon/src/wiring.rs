@@ -4,13 +4,24 @@ use parcelgcs_actors::battery::BatteryActor;
 use parcelgcs_actors::rtk::RtkRelay;
 use parcelgcs_actors::supervisor::{Backoff, Restart, Stage, Supervisor};
 use parcelgcs_actors::vehicle::{VehicleHandle, VehicleLink};
-use parcelgcs_actors::{mcap_log, mocap, rerun_log};
+use parcelgcs_actors::{iox, mcap_log, mocap, rerun_log};
 use parcelgcs_config::Config;
 
-/// The MCAP and Rerun loggers, in the logger stage (stopped last, so they record the shutdown
-/// of everything else and then finalize their files).
+/// The MCAP and Rerun loggers and the iceoryx2 publisher, in the logger stage (stopped last, so
+/// they record the shutdown of everything else and then finalize their files; local readers see
+/// the vehicle's state to the end).
 pub fn spawn_loggers(sup: &mut Supervisor, cfg: &Config) {
     let vehicle = cfg.daemon.vehicle_name.clone();
+    if let Some(iox_cfg) = &cfg.iceoryx2 {
+        let (iox_cfg, name) = (iox_cfg.clone(), vehicle.clone());
+        sup.spawn(
+            iox::NAME,
+            Stage::Logger,
+            Restart::Backoff,
+            false,
+            move |ctx| iox::run(ctx, iox_cfg.clone(), name.clone()),
+        );
+    }
     if cfg.mcap.enabled {
         let (mcap, name) = (cfg.mcap.clone(), vehicle.clone());
         sup.spawn("mcap", Stage::Logger, Restart::Backoff, false, move |ctx| {

@@ -2,6 +2,7 @@
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
 mod battery;
+mod iox;
 mod mavlink_interop;
 mod mocap;
 mod offboard;

@@ -3,9 +3,9 @@ what it holds as JSON, for the Rerun logger's tests (actors/src/rerun_log/tests.
 
     check_rrd.py FILE
 
-Per entity path: the number of rows, the `capture_time` of each row (ns since the epoch), and the
-values of the components the tests look at (translations, rotations, points, texts, levels,
-scalars). Read chunk by chunk with `rerun.experimental.RrdReader` and pyarrow.
+Per entity path: the number of rows, the `capture_time` of each row (ns since the epoch) and its
+`flight_time` (ns since arming, null before), and the values of the components the tests look at
+(translations, rotations, points, colours, labels, boxes, line strips, texts, levels, scalars). Read chunk by chunk with `rerun.experimental.RrdReader` and pyarrow.
 """
 
 import json
@@ -23,7 +23,14 @@ COMPONENTS = {
     "TextLog:level": "level",
     "Scalars:scalars": "scalars",
     "ViewCoordinates:xyz": "view_coordinates",
+    "Boxes3D:centers": "box_centers",
+    "Boxes3D:half_sizes": "box_half_sizes",
+    "Points3D:colors": "colors",
+    "Points3D:labels": "labels",
+    "LineStrips3D:strips": "strips",
+    "LineStrips3D:colors": "strip_colors",
 }
+TIMELINES = ("capture_time", "flight_time")
 
 
 def plain(column):
@@ -44,8 +51,13 @@ def main(path):
         names = batch.schema.names
         rows = batch.num_rows
         entity["rows"].append(rows)
-        if "capture_time" in names:
-            entity["capture_time"].extend(plain(batch.column("capture_time")))
+        for timeline in TIMELINES:
+            if timeline in names:
+                entity[timeline].extend(plain(batch.column(timeline)))
+            elif not chunk.is_static:
+                # A chunk holds rows of one set of timelines: rows off this one are None, so the
+                # lists stay aligned row by row with the other timelines.
+                entity[timeline].extend([None] * rows)
         for name, key in COMPONENTS.items():
             if name in names:
                 entity[key].extend(plain(batch.column(name)))

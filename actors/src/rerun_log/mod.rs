@@ -3,16 +3,27 @@
 //! a viewer over gRPC (the daemon only ever connects out; it never serves, so nothing listens on
 //! a public address).
 //!
-//! What goes where, all on the `capture_time` timeline (the wall time of each bus stamp):
+//! What goes where. Timelines: `capture_time` (the wall time of each bus stamp; for a mocap
+//! pose its capture time) and `flight_time` (time since the vehicle armed, while it is armed).
 //! - `world`: static NED view coordinates (x north, y east, z down: Rerun's `FRD`).
 //! - `world/vehicle`: a `Transform3D` from the latest LOCAL_POSITION_NED and ATTITUDE, the
 //!   rotation a quaternion built from roll, pitch and yaw ([`pose::quaternion_from_euler`]).
-//! - `world/position`: the vehicle position as a point, so the viewer draws the track.
-//! - events (link up/down, STATUSTEXT, supervisor events, command outcomes, daemon log lines):
-//!   a `TextLog` at the topic's path with a level.
-//! - everything else (telemetry, setpoints as they are added to the bus): each numeric or boolean
-//!   field of the message's JSON as `Scalars` at `<topic>/<field>`.
+//!   Under it, static, the planned drone when one is given ([`run_with_airframe`]):
+//!   `parcel` (`Boxes3D`), `modules` (hub points labelled `M<n> CW|CCW`) and `propellers`
+//!   (disc rims), coloured by spin as in the paper's Fig. 10 ([`airframe`]).
+//! - `world/position`: the vehicle position as a point; `world/trajectory`: the flown path as a
+//!   line strip; `world/setpoint` and `world/setpoint_path`: the streamed setpoint and its path;
+//!   `world/mocap`: mocap poses at their capture time.
+//! - `/battery/module/<motor>/<field>`: each module's battery figures as `Scalars`.
+//! - events (link up/down, STATUSTEXT, supervisor events, command outcomes, daemon log lines,
+//!   safety, mission, offboard phase, RTK and mocap dropout events, the pre-flight report): a
+//!   `TextLog` at the topic's path with a level.
+//! - everything else (telemetry, setpoints, counters): each numeric or boolean field of the
+//!   message's JSON as `Scalars` at `<topic>/<field>`.
 //! - raw MAVLink frames are left to the MCAP log (bytes are no use in a plot).
+//!
+//! Every message is drawn from its topic and its JSON as the MCAP log holds it ([`record`]), so
+//! [`replay`] of an MCAP file draws the same recording through the same code.
 //!
 //! Rerun's SDK calls can block (the gRPC sink applies back-pressure), so they run on the
 //! logger's blocking thread behind the same bounded, dropping queue as the MCAP logger
@@ -22,17 +33,21 @@
 //! Known limits: Rerun's file sink writes on its own thread and reports write errors only to its
 //! own log and through a failed flush, so an I/O error is counted once, at the next flush.
 
+pub mod airframe;
 pub mod pose;
+pub mod record;
+pub mod replay;
 mod sink;
 
 use std::future::Future;
 use std::sync::Arc;
 
+use parcelgcs_airframe::AssembledDrone;
 use parcelgcs_config::sections::RerunConfig;
 
 use crate::mcap_log::{WriterCounters, naming, pipe};
 use crate::supervisor::{ActorCtx, ActorResult};
-pub use sink::{RerunSink, TIMELINE};
+pub use sink::{FLIGHT_TIMELINE, RerunSink, SinkOptions, TIMELINE, paths};
 
 /// The logger's name in [`crate::bus::LoggerStats`] and the log.
 pub const LOGGER: &str = "rerun";
@@ -73,6 +88,16 @@ pub fn run(
     cfg: RerunConfig,
     vehicle_name: String,
 ) -> impl Future<Output = ActorResult> + Send + 'static {
+    run_with_airframe(ctx, cfg, vehicle_name, None)
+}
+
+/// [`run`], with the planned drone drawn on the vehicle (parcel, modules, spin colours).
+pub fn run_with_airframe(
+    ctx: ActorCtx,
+    cfg: RerunConfig,
+    vehicle_name: String,
+    airframe: Option<AssembledDrone>,
+) -> impl Future<Output = ActorResult> + Send + 'static {
     let sub = ctx.bus.subscribe_all();
     let clock = *ctx.bus.clock();
     // The run starts at the call, with the subscription: every logged message is stamped after it.
@@ -90,7 +115,18 @@ pub fn run(
             tokio::task::spawn_blocking(move || {
                 let start = clock.wall_ns(start_stamp);
                 let path = rrd_path(&cfg, &vehicle_name, start);
-                RerunSink::create(&path, url.as_deref(), &vehicle_name, start, clock, counters)
+                let sink = RerunSink::create(
+                    &path,
+                    url.as_deref(),
+                    &vehicle_name,
+                    start,
+                    clock,
+                    counters,
+                )?;
+                if let Some(drone) = &airframe {
+                    sink.log_airframe(drone);
+                }
+                Ok::<_, crate::supervisor::ActorError>(sink)
             })
             .await
             .map_err(|e| format!("rerun logger start failed: {e}"))??

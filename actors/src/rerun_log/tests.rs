@@ -351,3 +351,404 @@ fn a_second_run_in_the_same_second_gets_its_own_rrd_file() {
         dir.path().join("v-20231114T221320Z-1.rrd")
     );
 }
+
+// ---- The drone, the paths, batteries, flight time; replay of the MCAP log --------------------
+
+use crate::bus::{
+    BatteryModule, MocapPose, OffboardEvent, OffboardSetpoint, SafetyEvent, VehicleState,
+};
+use parcelgcs_airframe::{AssembledDrone, Catalog, PlanSettings, Platform, Spin, plan};
+
+fn platform_a() -> AssembledDrone {
+    let catalog = Catalog::default_catalog().expect("catalog");
+    plan(&Platform::A.parcel(), &catalog, &PlanSettings::default())
+        .expect("plan")
+        .drone()
+}
+
+fn heartbeat(armed: bool) -> VehicleState {
+    VehicleState {
+        system_id: 1,
+        component_id: 1,
+        armed,
+        mode: "OFFBOARD".into(),
+        custom_mode: 393_216,
+        base_mode: if armed { 157 } else { 29 },
+        system_status: if armed { 4 } else { 3 },
+        autopilot: 12,
+        vehicle_type: 2,
+    }
+}
+
+fn module(motor: u32, voltage_v: f32) -> BatteryModule {
+    BatteryModule {
+        motor,
+        belt: 1,
+        node_id: 20 + motor as u8,
+        source: "dronecan".into(),
+        voltage_v,
+        cell_voltage_v: voltage_v / 4.0,
+        current_a: 2.5,
+        temperature_c: 30.0,
+        state_of_charge_pct: Some(80),
+        used_pct: Some(1.5),
+        status_flags: 0,
+        health: Some("ok".into()),
+        discharged: false,
+        discharged_reason: None,
+        lost: false,
+        last_seen_ns: Some(1),
+    }
+}
+
+/// What one short flight puts on the bus, and the wall times the tests check against.
+struct Flown {
+    /// (wall ns, position) of each LOCAL_POSITION_NED.
+    positions: Vec<(u64, [f32; 3])>,
+    armed_wall_ns: u64,
+    disarmed_wall_ns: u64,
+    /// Wall ns of the mocap pose's capture.
+    mocap_capture_wall_ns: u64,
+    setpoints: Vec<[f32; 3]>,
+}
+
+/// A take-off, a few metres of flight and a landing, with its setpoints, batteries, a mocap
+/// pose, a phase change and a safety event.
+fn fly(bus: &Bus) -> Flown {
+    let wall = |stamp| bus.clock().wall_ns(stamp);
+    let position = |i: u32| LocalPosition {
+        time_boot_ms: i,
+        x_m: 0.5 * i as f32,
+        y_m: -0.25 * i as f32,
+        z_m: -(i.min(4) as f32) * 0.4,
+        vx_m_s: 0.0,
+        vy_m_s: 0.0,
+        vz_m_s: 0.0,
+    };
+    let mut positions = Vec::new();
+    let mut record = |bus: &Bus, i: u32| {
+        let p = position(i);
+        let stamp = bus.publish(p.clone());
+        positions.push((wall(stamp), [p.x_m, p.y_m, p.z_m]));
+    };
+    bus.publish(heartbeat(false));
+    record(bus, 0);
+    let armed_wall_ns = wall(bus.publish(heartbeat(true)));
+    let mut setpoints = Vec::new();
+    for i in 1..=12u32 {
+        let sp = [0.5 * i as f32, -0.25 * i as f32, -1.6];
+        setpoints.push(sp);
+        bus.publish(OffboardSetpoint {
+            t_s: i as f64 * 0.1,
+            phase: "lissajous".into(),
+            position_ned_m: sp.map(f64::from),
+            velocity_ned_m_s: [0.0; 3],
+            acceleration_ned_m_s2: [0.0; 3],
+            yaw_rad: 0.0,
+            yaw_rate_rad_s: 0.0,
+        });
+        record(bus, i);
+        if i == 3 {
+            bus.publish(module(1, 16.2));
+            bus.publish(module(2, 16.0));
+            bus.publish(OffboardEvent {
+                phase: "lissajous".into(),
+                t_s: 0.3,
+                detail: "loop 1 of 1".into(),
+            });
+        }
+    }
+    let latency_ns = 4_000_000;
+    let mocap_stamp = bus.publish(MocapPose {
+        body: "parcel".into(),
+        body_id: 1,
+        frame_number: 77,
+        capture_ns: 0,
+        latency_ns,
+        position_ned_m: [6.0, -3.0, -1.6],
+        orientation_xyzw: [0.0, 0.0, 0.0, 1.0],
+        mean_error_m: 0.0003,
+    });
+    bus.publish(module(1, 15.8));
+    bus.publish(SafetyEvent {
+        source: "battery".into(),
+        kind: "discharged".into(),
+        action: "land".into(),
+        commanded: Some("land".into()),
+        message: "module 2 discharged".into(),
+        discharged: 1,
+        lost: 0,
+        modules_total: 4,
+        modules: vec![],
+    });
+    let disarmed_wall_ns = wall(bus.publish(heartbeat(false)));
+    record(bus, 13);
+    Flown {
+        positions,
+        armed_wall_ns,
+        disarmed_wall_ns,
+        mocap_capture_wall_ns: wall(mocap_stamp) - latency_ns,
+        setpoints,
+    }
+}
+
+fn as_f32s(v: &Value) -> Vec<f32> {
+    v.as_array()
+        .expect("array")
+        .iter()
+        .map(|x| x.as_f64().expect("number") as f32)
+        .collect()
+}
+
+/// Rerun's packed `0xRRGGBBAA` of an opaque colour.
+fn rgba(c: [u8; 3]) -> u64 {
+    (u64::from(c[0]) << 24) | (u64::from(c[1]) << 16) | (u64::from(c[2]) << 8) | 0xff
+}
+
+#[tokio::test]
+async fn a_flight_draws_the_planned_drone_its_paths_batteries_events_and_flight_time() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let bus = Bus::new(Clock::new(), BusCapacity::default());
+    let cancel = CancellationToken::new();
+    let ctx = ActorCtx {
+        name: "rerun",
+        bus: bus.clone(),
+        cancel: cancel.clone(),
+        restarts: 0,
+    };
+    let drone = platform_a();
+    let logger = tokio::spawn(run_with_airframe(
+        ctx,
+        config(dir.path()),
+        "v".into(),
+        Some(drone.clone()),
+    ));
+    let flown = fly(&bus);
+    cancel.cancel();
+    logger.await.expect("task").expect("logger ran");
+
+    let files = rrd_files(dir.path());
+    let (ok, text) = verify(&files[0]);
+    assert!(
+        ok && text.contains("1 file verified without error"),
+        "{text}"
+    );
+    let e = &read_back(&files[0])["entities"];
+
+    // The planned drone, static under the vehicle's transform.
+    let parcel = &e["/world/vehicle/parcel"];
+    assert_eq!(parcel["static"], serde_json::json!([true]));
+    let s = drone.parcel_size_m;
+    assert_eq!(
+        as_f32s(&parcel["box_half_sizes"][0]),
+        [0.5 * s.x as f32, 0.5 * s.y as f32, 0.5 * s.z as f32]
+    );
+    let modules = &e["/world/vehicle/modules"];
+    let colors: Vec<u64> = modules["colors"][0]
+        .as_array()
+        .expect("one colour per module")
+        .iter()
+        .filter_map(Value::as_u64)
+        .collect();
+    let want: Vec<u64> = drone
+        .rotors
+        .iter()
+        .map(|r| match r.spin {
+            Spin::Cw => rgba(airframe::CW_RGB),
+            Spin::Ccw => rgba(airframe::CCW_RGB),
+        })
+        .collect();
+    assert_eq!(colors, want, "Fig. 10 colours, green CW and cyan CCW");
+    let labels = modules["labels"][0].as_array().expect("labels");
+    assert_eq!(labels.len(), drone.rotors.len());
+    assert!(
+        labels[0].as_str().is_some_and(|l| l.starts_with("M1 ")),
+        "{labels:?}"
+    );
+    assert_eq!(
+        e["/world/vehicle/propellers"]["strips"][0]
+            .as_array()
+            .map(Vec::len),
+        Some(drone.rotors.len()),
+        "one disc per module"
+    );
+
+    // The flown path: every position (they are 0.5 m apart), as the last strip logged.
+    let strips = e["/world/trajectory"]["strips"].as_array().expect("strips");
+    let last: Vec<Vec<f32>> = strips
+        .last()
+        .and_then(Value::as_array)
+        .expect("a strip")
+        .iter()
+        .map(as_f32s)
+        .collect();
+    let want: Vec<Vec<f32>> = flown.positions.iter().map(|(_, p)| p.to_vec()).collect();
+    assert_eq!(last, want);
+    let sp_last: Vec<Vec<f32>> = e["/world/setpoint_path"]["strips"]
+        .as_array()
+        .and_then(|s| s.last())
+        .and_then(Value::as_array)
+        .expect("setpoint strip")
+        .iter()
+        .map(as_f32s)
+        .collect();
+    assert_eq!(
+        sp_last,
+        flown
+            .setpoints
+            .iter()
+            .map(|p| p.to_vec())
+            .collect::<Vec<_>>()
+    );
+
+    // Flight time: none before arming, wall time since arming while armed, none after.
+    let vehicle = &e["/world/vehicle"];
+    let capture: Vec<u64> = vehicle["capture_time"]
+        .as_array()
+        .expect("capture times")
+        .iter()
+        .filter_map(Value::as_u64)
+        .collect();
+    let flight = vehicle["flight_time"].as_array().expect("flight times");
+    assert_eq!(capture.len(), flown.positions.len());
+    for (i, (t, f)) in capture.iter().zip(flight).enumerate() {
+        if *t < flown.armed_wall_ns || *t >= flown.disarmed_wall_ns {
+            assert!(f.is_null(), "row {i}: not armed, not on flight_time: {f}");
+        } else {
+            assert_eq!(f.as_u64(), Some(t - flown.armed_wall_ns), "row {i}");
+        }
+    }
+
+    // Batteries per module; the mocap pose at its capture time; events as text.
+    assert_eq!(
+        e["/battery/module/1/voltage_v"]["scalars"],
+        serde_json::json!([16.200000762939453, 15.800000190734863])
+    );
+    assert_eq!(e["/battery/module/2/voltage_v"]["rows"], 1);
+    assert_eq!(
+        e["/world/mocap"]["capture_time"],
+        serde_json::json!([flown.mocap_capture_wall_ns])
+    );
+    assert_eq!(
+        e["/safety/event"]["text"],
+        serde_json::json!(["battery discharged (land): module 2 discharged"])
+    );
+    assert_eq!(e["/safety/event"]["level"], serde_json::json!(["CRITICAL"]));
+    assert_eq!(
+        e["/offboard/event"]["text"],
+        serde_json::json!(["lissajous at t = 0.30 s: loop 1 of 1"])
+    );
+}
+
+#[tokio::test]
+async fn replaying_the_mcap_log_of_a_flight_gives_the_live_recordings_positions_and_events() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let live_dir = dir.path().join("live");
+    let mcap_dir = dir.path().join("mcap");
+    let bus = Bus::new(Clock::new(), BusCapacity::default());
+    let cancel = CancellationToken::new();
+    let ctx = |name| ActorCtx {
+        name,
+        bus: bus.clone(),
+        cancel: cancel.clone(),
+        restarts: 0,
+    };
+    let drone = platform_a();
+    let rerun_logger = tokio::spawn(run_with_airframe(
+        ctx("rerun"),
+        config(&live_dir),
+        "v".into(),
+        Some(drone.clone()),
+    ));
+    let mcap_cfg = parcelgcs_config::sections::McapConfig {
+        dir: mcap_dir.clone(),
+        ..Default::default()
+    };
+    let mcap_logger = tokio::spawn(crate::mcap_log::run(ctx("mcap"), mcap_cfg, "v".into()));
+    fly(&bus);
+    cancel.cancel();
+    rerun_logger.await.expect("task").expect("rerun logger");
+    mcap_logger.await.expect("task").expect("mcap logger");
+
+    let mut mcaps: Vec<PathBuf> = std::fs::read_dir(&mcap_dir)
+        .expect("mcap dir")
+        .filter_map(|e| e.ok().map(|e| e.path()))
+        .collect();
+    mcaps.sort();
+    assert_eq!(mcaps.len(), 1, "{mcaps:?}");
+    let replayed = dir.path().join("replay.rrd");
+    let counts = replay::replay_files(
+        &mcaps,
+        &replay::ReplayOptions {
+            rrd: Some(replayed.clone()),
+            airframe: Some(drone),
+            recording_name: "v (replay)".into(),
+            ..Default::default()
+        },
+    )
+    .expect("replay");
+    assert_eq!(counts.files, 1);
+    assert_eq!(counts.truncated, 0);
+    assert_eq!(counts.errors, 0);
+    assert!(counts.messages > 30, "{counts:?}");
+
+    let (ok, text) = verify(&replayed);
+    assert!(
+        ok && text.contains("1 file verified without error"),
+        "{text}"
+    );
+    let live = read_back(&rrd_files(&live_dir)[0]);
+    let again = read_back(&replayed);
+    for path in [
+        "/world/vehicle",
+        "/world/position",
+        "/world/trajectory",
+        "/world/setpoint_path",
+        "/world/mocap",
+        "/world/vehicle/parcel",
+        "/world/vehicle/modules",
+        "/world/vehicle/propellers",
+        "/battery/module/1/voltage_v",
+        "/vehicle/local_position/x_m",
+        "/offboard/setpoint/position_ned_m/0",
+        "/safety/event",
+        "/offboard/event",
+    ] {
+        assert_eq!(
+            again["entities"][path], live["entities"][path],
+            "{path}: the replay draws what the live logger drew"
+        );
+    }
+    assert!(
+        live["entities"]["/world/vehicle"]["translation"]
+            .as_array()
+            .is_some_and(|t| t.len() == 14),
+        "14 positions: {}",
+        live["entities"]["/world/vehicle"]
+    );
+}
+
+#[test]
+fn a_file_that_is_not_mcap_is_refused_by_name_and_the_recording_still_closes() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let bogus = dir.path().join("flight.mcap");
+    std::fs::write(&bogus, b"not an mcap file").expect("write");
+    let out = dir.path().join("out.rrd");
+    let err = replay::replay_files(
+        std::slice::from_ref(&bogus),
+        &replay::ReplayOptions {
+            rrd: Some(out.clone()),
+            ..Default::default()
+        },
+    )
+    .expect_err("refused");
+    assert!(
+        err.to_string().contains("flight.mcap is not an mcap file"),
+        "{err}"
+    );
+    let (ok, text) = verify(&out);
+    assert!(
+        ok && text.contains("1 file verified without error"),
+        "{text}"
+    );
+}
