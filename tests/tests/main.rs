@@ -2,10 +2,11 @@
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
 mod battery;
-mod iox;
+mod logs;
 mod mavlink_interop;
 mod mocap;
 mod offboard;
 mod params;
+mod outdoor;
 mod rtk;
 mod zenoh;
