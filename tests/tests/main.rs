@@ -3,10 +3,10 @@
 
 mod battery;
 mod logs;
+mod iox;
 mod mavlink_interop;
 mod mocap;
 mod offboard;
 mod params;
-mod outdoor;
 mod rtk;
 mod zenoh;
