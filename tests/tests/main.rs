@@ -2,8 +2,8 @@
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
 mod battery;
-mod logs;
 mod iox;
+mod logs;
 mod mavlink_interop;
 mod mocap;
 mod offboard;
