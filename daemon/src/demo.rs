@@ -224,7 +224,24 @@ async fn fly(
         table2,
     );
     settings.upload = upload;
-    let outcome = experiment::fly(&bus, &mut sup, settings, print_progress).await;
+    // The ground station infers the vehicle's TIMESYNC state from the requests it answered; the
+    // simulator can show the truth, printed beside the pre-flight report.
+    let state = arena.state.clone();
+    let outcome = experiment::fly(&bus, &mut sup, settings, |p| {
+        if let Progress::Preflight(_) = p {
+            let converged = state.borrow().is_some_and(|s| s.timesync_converged);
+            println!(
+                "vehicle's own TIMESYNC filter (the simulator's state): {}",
+                if converged {
+                    "converged, ODOMETRY stamps mapped"
+                } else {
+                    "NOT converged yet, ODOMETRY stamped at arrival"
+                }
+            );
+        }
+        print_progress(p);
+    })
+    .await;
 
     let shutdown = sup.shutdown(Duration::from_secs(10)).await;
     if !shutdown.stragglers.is_empty() {

@@ -18,11 +18,15 @@
 //! about 50 s after the ground station starts answering. PX4 does not report its filter's state
 //! over MAVLink; the ground station counts the vehicle's requests it answered while its own
 //! round trip stayed under PX4's 10 ms sample cut (`MAX_RTT_SAMPLE`): once that count reaches
-//! the window, every one of those samples was usable and the filter has converged. The count is
-//! a lower bound on the vehicle's samples (a lagging bus subscriber can only miss requests), so
-//! the wait errs long, never short.
+//! the window, those samples were usable and the filter has converged. A lagging bus subscriber
+//! can only miss requests, never invent them, so that way the wait errs long; the one way it can
+//! err short is under Known limits.
 //!
-//! Known limits: one vehicle and one rigid body; parameters outside the database's hull are not
+//! Known limits: our round trip is sampled at the link's own TIMESYNC rate, so a single answer
+//! that reaches the vehicle after PX4's 10 ms cut between two of our samples is still counted: on
+//! a congested link the count can run a little ahead of the vehicle's filter (the demo prints the
+//! simulator's own filter state beside the pre-flight, the end-to-end test asserts it); one
+//! vehicle and one rigid body; parameters outside the database's hull are not
 //! uploaded (the configurator's rule) and the experiment refuses to fly them; a vehicle whose
 //! filter resets (a reboot) after the wait is not detected here (the pre-flight's estimator item
 //! still compares its position with the mocap pose).
