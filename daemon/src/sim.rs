@@ -26,6 +26,11 @@ pub struct SimArgs {
     /// Simulated seconds per wall second.
     #[arg(long, default_value_t = 1.0)]
     pub speed: f64,
+    /// A serial port or pty where the modules' UAVCAN power boards speak SLCAN (BatteryInfo and
+    /// NodeStatus per module), as a CANable-style adapter on the vehicle's CAN bus would; point
+    /// the daemon's `[battery]` transport at the other end (e.g. of a `socat` pty pair).
+    #[arg(long)]
+    pub slcan: Option<PathBuf>,
 }
 
 pub fn run(args: &SimArgs) -> anyhow::Result<()> {
@@ -52,6 +57,7 @@ pub fn run(args: &SimArgs) -> anyhow::Result<()> {
         bind,
         peer,
         speed: args.speed,
+        slcan: args.slcan.clone(),
         ..ServeOptions::default()
     };
     let rt = tokio::runtime::Builder::new_current_thread()
