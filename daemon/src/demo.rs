@@ -163,6 +163,27 @@ fn print_progress(p: Progress<'_>) {
     }
 }
 
+/// The vehicle's ULog of this flight, downloaded over MAVLink's log protocol and archived beside
+/// the MCAP as `<out>/logs/<mcap name>.ulg`; a failure is reported, not fatal (the flight is
+/// recorded already).
+async fn archive_flight_log(bus: &Bus, vehicle: std::net::SocketAddr, mcap_dir: &Path) {
+    let name = newest_mcap(mcap_dir)
+        .ok()
+        .and_then(|p| p.file_stem().map(|s| s.to_string_lossy().into_owned()))
+        .unwrap_or_else(|| "flight".into());
+    let dir = mcap_dir.parent().unwrap_or(mcap_dir).join("logs");
+    let cfg = VehicleConfig::new(MavAddress::UdpOut(vehicle));
+    match parcelgcs_actors::logdl::archive_after_flight(bus, cfg, &dir, &name).await {
+        Ok((entry, path)) => println!(
+            "ulog: {} (the vehicle's log {}, {} bytes)",
+            path.display(),
+            entry.id,
+            entry.size
+        ),
+        Err(e) => eprintln!("parcelgcs demo: the vehicle's flight log was not archived: {e}"),
+    }
+}
+
 async fn fly(
     drone: parcelgcs_airframe::AssembledDrone,
     upload: Vec<(String, parcelgcs_airframe::export::px4::ParamValue)>,
@@ -250,6 +271,8 @@ async fn fly(
             shutdown.stragglers
         );
     }
+    // The vehicle's own flight log, fetched after landing as the paper retrieved its logs.
+    archive_flight_log(&bus, arena.vehicle, mcap_dir).await;
     let _ = stop_tx.send(());
     match sim.await {
         Ok(Ok(())) => {}
