@@ -40,6 +40,7 @@ pub use sections::{
     RouteConfig, RtkConfig, RtkSource, RtkSourceError, SigningConfig, SigningKeyError, Stamping,
     SupervisorConfig, UpAxis, VehicleConfig,
 };
+pub use sections::{ControlConfig, control::default_socket_path};
 pub use sections::{OffboardAbort, OffboardConfig, OffboardEngage};
 pub use sections::{ZenohConfig, ZenohMode};
 
@@ -83,6 +84,9 @@ pub struct Config {
     /// `[iceoryx2]`: no shared-memory publishing when absent.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub iceoryx2: Option<Iceoryx2Config>,
+    /// `[control]`: no local control endpoint (`parcelgcs configure`) when absent.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub control: Option<ControlConfig>,
 }
 
 /// Values put in for required keys that are missing, only so that the rest of their section
@@ -175,6 +179,9 @@ impl Config {
         }
         if let Some(iox) = &self.iceoryx2 {
             iox.validate(&mut Scope::new("iceoryx2", &mut out));
+        }
+        if let Some(control) = &self.control {
+            control.validate(&mut Scope::new("control", &mut out));
         }
         self.validate_claims(&mut out);
         out

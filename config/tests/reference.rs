@@ -13,8 +13,8 @@ use std::collections::BTreeMap;
 use std::path::PathBuf;
 
 use parcelgcs_config::{
-    BatteryAction, BatteryConfig, BatteryModuleConfig, Compression, Config, DaemonConfig,
-    Iceoryx2Config, McapConfig, MocapConfig, MocapMode, OdometryFrame, OffboardAbort,
+    BatteryAction, BatteryConfig, BatteryModuleConfig, Compression, Config, ControlConfig,
+    DaemonConfig, Iceoryx2Config, McapConfig, MocapConfig, MocapMode, OdometryFrame, OffboardAbort,
     OffboardConfig, OffboardEngage, RerunConfig, RouteConfig, RtkConfig, SigningConfig, Stamping,
     SupervisorConfig, UpAxis, VehicleConfig, ZenohConfig, ZenohMode, parse,
 };
@@ -179,6 +179,13 @@ fn fully_populated() -> Config {
             subscriber_buffer: 32,
             max_subscribers: 4,
         }),
+        control: Some(ControlConfig {
+            socket: Some(PathBuf::from("/run/parcelgcs/parcel7.sock")),
+            output_dir: PathBuf::from("/srv/parcels"),
+            gains_db: Some(PathBuf::from("gains.sqlite")),
+            upload_timeout_ms: 500,
+            upload_retries: 5,
+        }),
     }
 }
 
@@ -204,6 +211,7 @@ source = \"tcp:127.0.0.1:5000\"
 [offboard]
 [zenoh]
 [iceoryx2]
+[control]
 ";
 
 fn to_value(config: &Config) -> Value {

@@ -7,6 +7,7 @@
 //! `Config::claims` too. The reference test then fails until `docs/config.md` lists its keys.
 
 pub mod battery;
+pub mod control;
 pub mod daemon;
 pub mod iceoryx2;
 pub mod mcap;
@@ -20,6 +21,7 @@ pub mod vehicle;
 pub mod zenoh;
 
 pub use battery::{BatteryAction, BatteryConfig, BatteryModuleConfig, CanAddress, CanAddressError};
+pub use control::ControlConfig;
 pub use daemon::DaemonConfig;
 pub use iceoryx2::Iceoryx2Config;
 pub use mcap::{Compression, McapConfig};
