@@ -7,6 +7,7 @@ mod logs;
 mod mavlink_interop;
 mod mocap;
 mod offboard;
+mod outdoor;
 mod params;
 mod rtk;
 mod zenoh;
