@@ -480,3 +480,6 @@ pub async fn fly(
         timesync_wait,
     })
 }
+
+#[cfg(test)]
+mod tests;
