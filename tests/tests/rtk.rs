@@ -1,7 +1,8 @@
-//! Outdoors end to end: the RTK relay against real NTRIP casters (RTKLIB's `str2str` as an NTRIP
-//! 1.0 caster, pygnssutils' `gnssserver` as an NTRIP 2.0 caster) fed by the simulator's base
-//! station, and missions uploaded to the simulated vehicle and to MAVSDK's MissionRawServer, and
-//! the paper's outdoor mission flown by the simulator in gusty wind.
+//! The RTK relay against real NTRIP casters (RTKLIB's `str2str` as an NTRIP 1.0 caster,
+//! pygnssutils' `gnssserver` as an NTRIP 2.0 caster) fed by the simulator's base station, and the
+//! paper's mission uploaded to MAVSDK's MissionRawServer (a third-party autopilot stand-in; the
+//! mavsdk wheel's in-process C library, no mavsdk_server process). The outdoor flight itself, on
+//! GNSS with the relayed corrections, and the serial source are in `outdoor.rs`.
 //!
 //! Every socket is on 127.0.0.1. Our own listeners bind port 0; the casters are third-party
 //! programs that need a port number, so the test asks the system for a free one first and waits
@@ -12,12 +13,10 @@ use std::process::Stdio;
 use std::sync::Arc;
 use std::time::Duration;
 
-use parcelgcs_actors::bus::{
-    GlobalPosition, LinkEvent, LocalPosition, MissionEvent, RtkEvent, RtkStatus, VehicleState,
-};
+use parcelgcs_actors::bus::{LinkEvent, RtkEvent, RtkStatus};
+use parcelgcs_actors::mission::MissionClient;
 use parcelgcs_actors::mission::logic::Target;
-use parcelgcs_actors::mission::plan::{Home, offset_ne_m, paper_outdoor_mission};
-use parcelgcs_actors::mission::{MissionClient, follow, home_from_vehicle};
+use parcelgcs_actors::mission::plan::{Home, paper_outdoor_mission};
 use parcelgcs_actors::rtk::{RtcmSink, RtkRelay};
 use parcelgcs_actors::supervisor::{Backoff, Restart, Stage, Supervisor};
 use parcelgcs_actors::vehicle::{VehicleHandle, VehicleLink};
@@ -316,161 +315,4 @@ async fn mavsdk_mission_raw_server_accepts_the_paper_mission_and_a_clear() {
     peer.wait_event("clear_all").await;
     peer.finish().await;
     sup.shutdown(Duration::from_secs(2)).await;
-}
-
-#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
-async fn the_sim_flies_the_paper_mission_in_gusts_with_corrections_relayed_and_lands_at_home() {
-    use parcelgcs_sim::fixtures::box8;
-    use parcelgcs_sim::sitl::{ServeOptions, SitlConfig, serve};
-    use parcelgcs_sim::wind::WindConfig;
-
-    let (addr_tx, addr_rx) = oneshot::channel();
-    let (stop_tx, stop_rx) = oneshot::channel::<()>();
-    let mut sitl = SitlConfig::default();
-    sitl.sim.environment.wind = WindConfig::paper_outdoor_day();
-    let sim = tokio::spawn(async move {
-        serve(
-            &box8(),
-            sitl,
-            ServeOptions {
-                speed: 4.0,
-                ..ServeOptions::default()
-            },
-            move |a| {
-                let _ = addr_tx.send(a);
-            },
-            async move {
-                let _ = stop_rx.await;
-            },
-        )
-        .await
-    });
-    let sim_addr = addr_rx.await.unwrap();
-    let (mut sup, handle, bus) = start_link(MavAddress::UdpOut(sim_addr));
-    let mut links = bus.subscribe::<LinkEvent>();
-    let mut states = bus.subscribe::<VehicleState>();
-    let mut local = bus.subscribe::<LocalPosition>();
-    let mut globals = bus.subscribe::<GlobalPosition>();
-    let mut missions = bus.subscribe::<MissionEvent>();
-    within(async { while !links.recv().await.unwrap().msg.up {} }).await;
-
-    // Corrections from the simulated base go to the vehicle during the whole flight.
-    let (base, _stop_base) = start_base().await;
-    let mut rtk = RtkConfig::new(RtkSource::TcpClient {
-        host: "127.0.0.1".into(),
-        port: base.port(),
-    });
-    rtk.reconnect_initial_ms = 50;
-    let relay = Arc::new(RtkRelay::new(rtk, Arc::new(handle.clone())));
-    sup.spawn("rtk", Stage::Source, Restart::Backoff, false, move |ctx| {
-        let r = relay.clone();
-        async move { r.run(ctx).await }
-    });
-    let mut rtk_status = bus.subscribe::<RtkStatus>();
-
-    // Home from the vehicle's own position.
-    let home = within(home_from_vehicle(&bus)).await.unwrap();
-    let (n, e) = offset_ne_m(&SITL_HOME, home.lat_deg, home.lon_deg);
-    assert!(
-        n.hypot(e) < 0.5,
-        "the vehicle stands at the SITL home: {n} {e}"
-    );
-    let client = MissionClient::new(
-        handle.clone(),
-        bus.clone(),
-        Target {
-            system: 1,
-            component: 1,
-        },
-    );
-    within(client.upload(paper_outdoor_mission(&home)))
-        .await
-        .expect("the sim accepts the mission");
-    let start_xy = within(local.recv()).await.unwrap().msg;
-    let stop_follow = tokio_util::sync::CancellationToken::new();
-    let follower = tokio::spawn(follow(bus.clone(), 1, 4, stop_follow.clone()));
-    // The estimator needs a moment after boot before PX4 lets it arm: retry on each refusal.
-    within(async {
-        loop {
-            match client.start().await {
-                Ok(()) => return,
-                Err(e) => {
-                    let _ = local.recv().await;
-                    eprintln!("start refused, retrying: {e}");
-                }
-            }
-        }
-    })
-    .await;
-
-    // The flight: wait for the far waypoint, then for the landing (disarm).
-    let (mut farthest, mut farthest_bearing) = (0.0f64, 0.0f64);
-    let flight = tokio::time::timeout(Duration::from_secs(240), async {
-        let mut armed_seen = false;
-        loop {
-            tokio::select! {
-                s = states.recv() => {
-                    let s = s.unwrap().msg;
-                    armed_seen |= s.armed;
-                    if armed_seen && !s.armed {
-                        return;
-                    }
-                }
-                g = globals.recv() => {
-                    let g = g.unwrap().msg;
-                    let (n, e) = offset_ne_m(&home, g.lat_deg, g.lon_deg);
-                    if n.hypot(e) > farthest {
-                        farthest = n.hypot(e);
-                        farthest_bearing = e.atan2(n).to_degrees();
-                    }
-                }
-                m = missions.recv() => { let _ = m; }
-            }
-        }
-    });
-    flight
-        .await
-        .expect("the mission ends with a landing within 4 minutes");
-    stop_follow.cancel();
-    let reached = follower.await.unwrap_or_default();
-    let end = within(local.recv()).await.unwrap().msg;
-    let landing_error = f64::from(end.x_m - start_xy.x_m).hypot(f64::from(end.y_m - start_xy.y_m));
-    eprintln!(
-        "reached {reached:?}, farthest {farthest:.2} m at {farthest_bearing:.2} deg, landing \
-         error {landing_error:.3} m"
-    );
-    // The simulator's navigator overshoots the far waypoint by a couple of metres in gusts
-    // before it turns back (2.2 m measured); the leg itself is the paper's.
-    assert!(
-        (49.5..53.5).contains(&farthest),
-        "the leg reached 50 m out: {farthest}"
-    );
-    assert!(
-        (farthest_bearing - 16.0).abs() < 2.0,
-        "along the 16 degree bearing: {farthest_bearing}"
-    );
-    assert!(
-        reached.contains(&1) && reached.contains(&2),
-        "both waypoints reached: {reached:?}"
-    );
-    assert!(
-        landing_error < 0.5,
-        "landed within 0.5 m of home: {landing_error}"
-    );
-    let s = within(async {
-        loop {
-            let s = rtk_status.recv().await.unwrap().msg;
-            if s.relayed_frames > 0 {
-                return s;
-            }
-        }
-    })
-    .await;
-    assert!(
-        s.mavlink_messages > s.relayed_frames,
-        "MSM7 frames went out in fragments"
-    );
-    sup.shutdown(Duration::from_secs(2)).await;
-    let _ = stop_tx.send(());
-    let _ = sim.await;
 }
