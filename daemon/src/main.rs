@@ -2,6 +2,7 @@
 //! loads the config and hands over to the library crates.
 
 mod analyze;
+mod configure;
 mod db;
 mod demo;
 mod logging;
@@ -45,6 +46,9 @@ enum Command {
     Tune(tune::TuneArgs),
     /// Build or query the gains database.
     Db(db::DbArgs),
+    /// Plan, gains, files and a verified parameter upload for a parcel, through the running
+    /// daemon (`parcelgcs run` with a [control] section).
+    Configure(configure::ConfigureArgs),
     /// Run the built-in simulated vehicle (a PX4 SITL stand-in) over MAVLink.
     Sim(sim::SimArgs),
     /// The paper's indoor experiment (Table 2) on the built-in simulator, end to end.
@@ -104,6 +108,13 @@ fn main() -> ExitCode {
             Ok(()) => ExitCode::SUCCESS,
             Err(e) => {
                 eprintln!("parcelgcs tune: {e:#}");
+                ExitCode::FAILURE
+            }
+        },
+        Command::Configure(args) => match configure::run(&args) {
+            Ok(()) => ExitCode::SUCCESS,
+            Err(e) => {
+                eprintln!("parcelgcs configure: {e:#}");
                 ExitCode::FAILURE
             }
         },

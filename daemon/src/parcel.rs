@@ -4,7 +4,8 @@
 use std::path::{Path, PathBuf};
 
 use anyhow::{Context, bail};
-use parcelgcs_airframe::{AssembledDrone, Catalog, Density, Parcel, PlanSettings, Platform, plan};
+use parcelgcs_actors::configurator::spec::{self, ParcelSpec};
+use parcelgcs_airframe::{AssembledDrone, Catalog, Parcel, PlanSettings, Platform, plan};
 
 /// A parcel of the paper's Table 1.
 #[derive(clap::ValueEnum, Clone, Copy, Debug, PartialEq, Eq)]
@@ -66,46 +67,39 @@ pub struct ParcelArgs {
 
 /// The module catalog at `path`, or the built-in one.
 pub fn load_catalog(path: Option<&Path>) -> anyhow::Result<Catalog> {
-    match path {
-        Some(p) => {
-            let text = std::fs::read_to_string(p)
-                .with_context(|| format!("reading catalog {}", p.display()))?;
-            Catalog::from_toml_str(&text).with_context(|| format!("catalog {}", p.display()))
-        }
-        None => Catalog::default_catalog().context("the built-in catalog"),
-    }
+    Ok(spec::load_catalog(path)?)
 }
 
 impl ParcelArgs {
+    /// The arguments as the configurator's plain-data spec, which resolves them (one rule for
+    /// the CLI and for requests to the running daemon).
+    pub fn spec(&self) -> anyhow::Result<ParcelSpec> {
+        let cog_offset_m = match self.cog_offset_m.as_slice() {
+            [] => None,
+            [x, y, z] => Some([*x, *y, *z]),
+            other => bail!(
+                "--cog-offset-m takes three values X,Y,Z, got {}",
+                other.len()
+            ),
+        };
+        Ok(ParcelSpec {
+            platform: self.platform.map(|p| p.platform().name().to_string()),
+            length_m: self.length_m,
+            width_m: self.width_m,
+            height_m: self.height_m,
+            mass_kg: self.mass_kg,
+            material: self.material.clone(),
+            cog_offset_m,
+            catalog: self.catalog.clone(),
+        })
+    }
+
     pub fn catalog(&self) -> anyhow::Result<Catalog> {
         load_catalog(self.catalog.as_deref())
     }
 
     pub fn parcel(&self) -> anyhow::Result<Parcel> {
-        let table = self.platform.map(|p| p.platform().dimensions());
-        let pick = |given: Option<f64>, from_table: Option<f64>, flag: &str| {
-            given
-                .or(from_table)
-                .with_context(|| format!("--{flag} is required without --platform"))
-        };
-        let mut parcel = Parcel::uniform(
-            pick(self.length_m, table.map(|t| t.0), "length-m")?,
-            pick(self.width_m, table.map(|t| t.1), "width-m")?,
-            pick(self.height_m, table.map(|t| t.2), "height-m")?,
-            pick(self.mass_kg, table.map(|t| t.3), "mass-kg")?,
-        );
-        if let Some(material) = &self.material {
-            parcel.density = Density::Material(material.clone());
-        }
-        match self.cog_offset_m.as_slice() {
-            [] => {}
-            [x, y, z] => parcel = parcel.with_cog_offset_m(*x, *y, *z),
-            other => bail!(
-                "--cog-offset-m takes three values X,Y,Z, got {}",
-                other.len()
-            ),
-        }
-        Ok(parcel)
+        Ok(self.spec()?.parcel()?)
     }
 
     /// The drone the planner proposes with its default settings.

@@ -45,6 +45,9 @@ async fn run_async(cfg: parcelgcs_config::Config, log_layer: BusLogLayer) -> any
     let vehicle = crate::wiring::spawn_vehicle(&mut sup, &cfg);
     crate::wiring::spawn_sources(&mut sup, &cfg, vehicle.as_ref());
     crate::wiring::spawn_control(&mut sup, &cfg, vehicle.as_ref(), backoff);
+    // Kept for the front ends that will ask it too (the Zenoh bridge's queryables).
+    let _configurator =
+        crate::wiring::spawn_configurator(&mut sup, &cfg, vehicle.as_ref()).await?;
     info!(vehicle = %cfg.daemon.vehicle_name, "parcelgcs running");
 
     let mut sigint = signal(SignalKind::interrupt()).context("install SIGINT handler")?;

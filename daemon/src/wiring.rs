@@ -1,6 +1,10 @@
 //! Which actors a config starts, and in which stage.
 
+use anyhow::Context as _;
 use parcelgcs_actors::battery::BatteryActor;
+use parcelgcs_actors::configurator::{
+    Configurator, ConfiguratorHandle, ConfiguratorSettings, Target, control,
+};
 use parcelgcs_actors::rtk::RtkRelay;
 use parcelgcs_actors::supervisor::{Backoff, Restart, Stage, Supervisor};
 use parcelgcs_actors::vehicle::{VehicleHandle, VehicleLink};
@@ -102,4 +106,74 @@ pub fn spawn_control(
             },
         );
     }
+}
+
+/// The configurator (plan, gains, files, verified parameter upload) and its local control
+/// socket, when `[control]` is given, in the control stage. The socket is bound before anything
+/// else runs, so a second daemon on the same path is refused at start. Returns the
+/// configurator's handle for other front ends (the Zenoh bridge's queryables).
+pub async fn spawn_configurator(
+    sup: &mut Supervisor,
+    cfg: &Config,
+    vehicle: Option<&VehicleHandle>,
+) -> anyhow::Result<Option<ConfiguratorHandle>> {
+    let Some(c) = &cfg.control else {
+        return Ok(None);
+    };
+    let mut settings = ConfiguratorSettings {
+        output_dir: c.output_dir.clone(),
+        ..ConfiguratorSettings::default()
+    };
+    if let Some(db) = &c.gains_db {
+        settings.gains_db = db.clone();
+    }
+    if let Some(v) = &cfg.vehicle {
+        settings.target = Target {
+            system: v.target_system,
+            component: v.target_component,
+        };
+    }
+    settings.upload.timeout_ns = c.upload_timeout_ms.saturating_mul(1_000_000);
+    settings.upload.retries = c.upload_retries;
+    let path = c.socket_path(&cfg.daemon.vehicle_name);
+    let listener = control::bind(&path)
+        .await
+        .with_context(|| format!("the [control] socket {}", path.display()))?;
+    let (actor, handle) = Configurator::new(settings, vehicle.cloned());
+    let mut actor = Some(actor);
+    sup.spawn(
+        "configurator",
+        Stage::Control,
+        Restart::Never,
+        false,
+        move |ctx| {
+            let actor = actor.take();
+            async move {
+                match actor {
+                    Some(a) => a.run(ctx).await,
+                    None => Err("the configurator does not restart".into()),
+                }
+            }
+        },
+    );
+    let mut endpoint = Some((listener, path, handle.clone()));
+    sup.spawn(
+        "control",
+        Stage::Control,
+        Restart::Never,
+        false,
+        move |ctx| {
+            let endpoint = endpoint.take();
+            async move {
+                match endpoint {
+                    Some((listener, path, handle)) => {
+                        control::serve(listener, path, handle, ctx.cancel.clone()).await;
+                        Ok(())
+                    }
+                    None => Err("the control endpoint does not restart".into()),
+                }
+            }
+        },
+    );
+    Ok(Some(handle))
 }

@@ -2,4 +2,5 @@
 //! SIGKILL, and the recordings it leaves behind checked by third-party readers.
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
+mod configure;
 mod process;
