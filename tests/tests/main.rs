@@ -2,12 +2,13 @@
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
 mod battery;
+mod faults;
 mod iox;
 mod logs;
 mod mavlink_interop;
 mod mocap;
 mod offboard;
-mod outdoor;
 mod params;
+mod outdoor;
 mod rtk;
 mod zenoh;

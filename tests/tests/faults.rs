@@ -1,0 +1,468 @@
+//! Faults end to end: the paper's Table 2 flown in the simulated arena (the SITL vehicle on
+//! external vision, the Motive emulator streaming its ground truth over NatNet) through the
+//! daemon's side in process — bus, supervisor, vehicle link, mocap actor, offboard actor, all
+//! started by `actors::experiment::fly`, the call `parcelgcs demo` makes — with a fault injected
+//! from outside while it flies, and what the ground station did about it read back from the bus.
+//!
+//! The rig differs from `sim::sitl::arena` in two switches, both outside the daemon:
+//! - `blind`: Motive keeps streaming frames but no longer solves the rigid body (`tracked` false,
+//!   what an occluded marker set looks like on the wire) — a mocap dropout;
+//! - `cut`: a UDP relay between the vehicle link and the SITL vehicle drops every datagram both
+//!   ways — the radio or cable gone. The relay also decodes what reaches the vehicle, so a test
+//!   can count the COMMAND_LONGs the vehicle actually received.
+//!
+//! Time: each flight runs on a single-threaded runtime with tokio's clock paused (lockstep, as
+//! in `offboard.rs`), so the bus stamps are simulated time and a reaction time measured from them
+//! does not depend on the machine's load. A test waits for bus events, never for the wall clock;
+//! the only fixed waits are spans of simulated time during which something must NOT happen.
+//!
+//! Known limits: one vehicle, one rigid body; Table 2's phases are shortened where the fault does
+//! not need the full 40 s loop (the TIMESYNC wait of PX4's 500-sample window stays, so the
+//! vehicle maps the ODOMETRY stamps as in the lab).
+
+use std::net::SocketAddr;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::{Arc, Mutex};
+use std::time::Duration;
+
+use parcelgcs_actors::bus::{
+    Direction, MavlinkFrame, MocapDropout, MocapPose, OffboardEvent, OffboardSetpoint, Stamped,
+    Subscriber, Topic, VehicleState,
+};
+use parcelgcs_actors::experiment::{self, ExperimentError, ExperimentSettings, Outcome};
+use parcelgcs_actors::offboard::OffboardSettings;
+use parcelgcs_actors::supervisor::{Backoff, Supervisor};
+use parcelgcs_actors::{Bus, BusCapacity, Clock};
+use parcelgcs_airframe::{Catalog, PlanSettings, Platform, plan};
+use parcelgcs_config::{
+    MavAddress, MocapConfig, MocapMode, OffboardAbort, OffboardConfig, VehicleConfig,
+};
+use parcelgcs_protocols::mav::common::{MavCmd, MavMessage};
+use parcelgcs_protocols::mav::{Framer, Px4Mode};
+use parcelgcs_sim::sitl::arena::ArenaConfig;
+use parcelgcs_sim::sitl::natnet::{self, BodyPose};
+use parcelgcs_sim::sitl::serve_observed;
+use tokio::net::UdpSocket;
+
+/// MAVLink message ids (common.xml).
+const COMMAND_LONG_ID: u32 = 76;
+const SET_POSITION_TARGET_LOCAL_NED_ID: u32 = 84;
+
+/// The faults the rig can inject, shared with the scenario.
+#[derive(Clone, Default)]
+struct Faults {
+    /// Motive streams the body as untracked.
+    blind: Arc<AtomicBool>,
+    /// The relay drops every datagram between the vehicle link and the vehicle.
+    cut: Arc<AtomicBool>,
+    /// Every COMMAND_LONG that reached the vehicle: (command, confirmation).
+    received_commands: Arc<Mutex<Vec<(MavCmd, u8, [f32; 7])>>>,
+}
+
+/// The next message of a subscription; the bus never closes while the rig holds it.
+async fn next<T: Topic>(sub: &mut Subscriber<T>) -> Stamped<T> {
+    sub.recv().await.unwrap()
+}
+
+/// Nanoseconds → seconds.
+fn s(ns: u64) -> f64 {
+    ns as f64 * 1e-9
+}
+
+/// The MAVLink messages of one frame on the bus.
+fn decode(framer: &mut Framer, bytes: &[u8]) -> Vec<MavMessage> {
+    framer
+        .decode_datagram(bytes)
+        .into_iter()
+        .flatten()
+        .filter_map(|f| f.message)
+        .collect()
+}
+
+/// A DO_SET_MODE the vehicle link sent, as the mode it asks for.
+fn set_mode_sent(framer: &mut Framer, f: &MavlinkFrame) -> Option<Px4Mode> {
+    if f.direction != Direction::Out || f.msg_id != COMMAND_LONG_ID {
+        return None;
+    }
+    decode(framer, &f.bytes).into_iter().find_map(|m| match m {
+        MavMessage::COMMAND_LONG(c) if c.command == MavCmd::MAV_CMD_DO_SET_MODE => {
+            Some(Px4Mode::Other {
+                main: c.param2 as u8,
+                sub: c.param3 as u8,
+            })
+        }
+        _ => None,
+    })
+}
+
+/// Relays datagrams between the vehicle link (whoever sends first) and the vehicle, dropping
+/// them while `cut` is set; records the COMMAND_LONGs delivered to the vehicle.
+async fn relay(front: UdpSocket, vehicle: SocketAddr, faults: Faults) {
+    let back = UdpSocket::bind("127.0.0.1:0").await.unwrap();
+    back.connect(vehicle).await.unwrap();
+    let mut peer: Option<SocketAddr> = None;
+    let mut framer = Framer::new(None);
+    let (mut a, mut b) = (vec![0u8; 65536], vec![0u8; 65536]);
+    loop {
+        tokio::select! {
+            r = front.recv_from(&mut a) => {
+                let Ok((n, from)) = r else { return };
+                peer = Some(from);
+                if faults.cut.load(Ordering::SeqCst) {
+                    continue;
+                }
+                let datagram = &a[..n];
+                for m in decode(&mut framer, datagram) {
+                    if let MavMessage::COMMAND_LONG(c) = m {
+                        let p = [c.param1, c.param2, c.param3, c.param4, c.param5, c.param6, c.param7];
+                        faults.received_commands.lock().unwrap().push((c.command, c.confirmation, p));
+                    }
+                }
+                let _ = back.send(datagram).await;
+            }
+            r = back.recv(&mut b) => {
+                let Ok(n) = r else { return };
+                if faults.cut.load(Ordering::SeqCst) {
+                    continue;
+                }
+                if let Some(p) = peer {
+                    let _ = front.send_to(&b[..n], p).await;
+                }
+            }
+        }
+    }
+}
+
+/// How one faulted flight is set up.
+struct Flight {
+    platform: Platform,
+    offboard: OffboardConfig,
+}
+
+impl Flight {
+    /// Table 2 with its phases shortened (the loop to `lissajous_s`), landing on abort.
+    fn short(lissajous_s: f64, on_abort: OffboardAbort) -> Self {
+        Self {
+            platform: Platform::A,
+            offboard: OffboardConfig {
+                preflight_skip: vec!["batteries".into()],
+                on_abort,
+                takeoff_s: 4.0,
+                hold_before_s: 2.0,
+                lissajous_s,
+                ramp_s: 2.0,
+                hold_after_s: 2.0,
+                land_s: 4.0,
+                ..OffboardConfig::default()
+            },
+        }
+    }
+}
+
+/// Flies `flight` in the faulted rig, running `scenario` beside it on the same bus and
+/// supervisor clock; returns the experiment's result and the scenario's.
+/// `setup` may spawn more actors on the flight's supervisor before the flight starts.
+fn fly_with<R, F, Fut>(
+    flight: Flight,
+    setup: impl FnOnce(&mut Supervisor, &Faults),
+    scenario: F,
+) -> (Result<Outcome, ExperimentError>, R)
+where
+    F: FnOnce(Bus, Faults) -> Fut,
+    Fut: std::future::Future<Output = R>,
+{
+    let rt = tokio::runtime::Builder::new_current_thread()
+        .enable_all()
+        .start_paused(true)
+        .build()
+        .unwrap();
+    rt.block_on(async move {
+        let catalog = Catalog::default_catalog().unwrap();
+        let plan = plan(
+            &flight.platform.parcel(),
+            &catalog,
+            &PlanSettings::default(),
+        )
+        .unwrap();
+        let gains = experiment::database_gains(&plan).unwrap();
+        let drone = plan.drone();
+        let faults = Faults::default();
+        let config = ArenaConfig::paper();
+
+        // The vehicle, its truth shared with Motive after every pacer step.
+        let truth = Arc::new(Mutex::new(None));
+        let (vtx, vrx) = tokio::sync::oneshot::channel();
+        let (stop_tx, stop_rx) = tokio::sync::watch::channel(false);
+        let mut stop1 = stop_rx.clone();
+        let t1 = truth.clone();
+        let vehicle = tokio::spawn(async move {
+            serve_observed(
+                &drone,
+                config.sitl,
+                config.serve,
+                move |a| {
+                    let _ = vtx.send(a);
+                },
+                move |v| *t1.lock().unwrap() = Some(v.sim().truth()),
+                async move {
+                    let _ = stop1.wait_for(|s| *s).await;
+                },
+            )
+            .await
+        });
+        // Motive, blinded on demand.
+        let (mtx, mrx) = tokio::sync::oneshot::channel();
+        let mut stop2 = stop_rx.clone();
+        let (t2, blind) = (truth.clone(), faults.blind.clone());
+        let body = config.motive.bodies.first().map_or(1, |(id, _)| *id);
+        let motive = tokio::spawn(async move {
+            natnet::serve(
+                config.motive,
+                move |_| {
+                    let seen = *t2.lock().unwrap();
+                    let pose = match seen {
+                        Some(t) => natnet::body_from_truth(body, &t),
+                        None => BodyPose {
+                            id: body,
+                            position_ned_m: Default::default(),
+                            attitude: Default::default(),
+                            tracked: false,
+                        },
+                    };
+                    vec![BodyPose {
+                        tracked: pose.tracked && !blind.load(Ordering::SeqCst),
+                        ..pose
+                    }]
+                },
+                move |a| {
+                    let _ = mtx.send(a);
+                },
+                async move {
+                    let _ = stop2.wait_for(|s| *s).await;
+                },
+            )
+            .await
+        });
+        let vehicle_addr = vrx.await.unwrap();
+        let motive_addr = mrx.await.unwrap();
+        let front = UdpSocket::bind("127.0.0.1:0").await.unwrap();
+        let front_addr = front.local_addr().unwrap();
+        let relay = tokio::spawn(relay(front, vehicle_addr, faults.clone()));
+
+        let bus = Bus::new(Clock::new(), BusCapacity::default());
+        let mut sup = Supervisor::new(bus.clone(), Backoff::default());
+        setup(&mut sup, &faults);
+        let (offboard, table2) = OffboardSettings::from_config(&flight.offboard);
+        let mocap = MocapConfig {
+            rigid_body: "parcel".into(),
+            server: "127.0.0.1".into(),
+            command_port: motive_addr.port(),
+            mode: MocapMode::Unicast,
+            ..MocapConfig::default()
+        };
+        let mut settings = ExperimentSettings::new(
+            VehicleConfig::new(MavAddress::UdpOut(front_addr)),
+            mocap,
+            offboard,
+            table2,
+        );
+        settings.upload = gains.params.clone();
+        // Subscribed before the flight starts (inside), so the scenario misses nothing.
+        let scenario = scenario(bus.clone(), faults.clone());
+        // The actors keep running after `fly` returns, until the scenario is done with them.
+        let (result, out) =
+            tokio::join!(experiment::fly(&bus, &mut sup, settings, |_| {}), scenario);
+        let _ = sup.shutdown(Duration::from_secs(5)).await;
+        let _ = stop_tx.send(true);
+        vehicle.await.unwrap().unwrap();
+        motive.await.unwrap().unwrap();
+        relay.abort();
+        (result, out)
+    })
+}
+
+/// What the dropout scenario measured.
+struct Dropout {
+    /// Simulated time of the last valid pose before the dropout, s.
+    last_valid_s: f64,
+    /// The dropout event on the bus, s.
+    dropout_s: f64,
+    /// The abort event, s, and its detail.
+    aborted: (f64, String),
+    /// The DO_SET_MODE the link sent because of it, s, and the mode asked for.
+    commanded: (f64, Px4Mode),
+    /// The vehicle's heartbeat first showing that mode, s.
+    confirmed_s: f64,
+    /// Mocap back (MocapDropout lost=false), s.
+    returned_s: f64,
+    /// After the return: setpoints published, SET_POSITION_TARGET sent, OFFBOARD requested.
+    after_return: (usize, usize, usize),
+    /// The vehicle's modes seen after the return.
+    modes_after: Vec<String>,
+}
+
+#[test]
+fn a_mocap_dropout_mid_lissajous_commands_the_configured_hold_within_half_a_second_and_its_return_resumes_nothing()
+ {
+    let (result, d) = fly_with(
+        Flight::short(20.0, OffboardAbort::Hold),
+        |_, _| {},
+        |bus, faults| {
+            let mut events = bus.subscribe::<OffboardEvent>();
+            let mut setpoints = bus.subscribe::<OffboardSetpoint>();
+            let mut dropouts = bus.subscribe::<MocapDropout>();
+            let mut poses = bus.subscribe::<MocapPose>();
+            let mut frames = bus.subscribe::<MavlinkFrame>();
+            let mut states = bus.subscribe::<VehicleState>();
+            async move {
+                // Into the loop: 3 s of Lissajous flown, then Motive loses the body.
+                loop {
+                    let e = next(&mut events).await;
+                    if e.msg.phase == "lissajous" {
+                        break;
+                    }
+                }
+                loop {
+                    let sp = next(&mut setpoints).await;
+                    if sp.msg.phase == "lissajous" && sp.msg.t_s >= 4.0 + 2.0 + 3.0 {
+                        break;
+                    }
+                }
+                // What came before the fault (the start-up's own dropout, before the first pose)
+                // is not this test's.
+                while dropouts.try_recv().is_some() {}
+                while poses.try_recv().is_some() {}
+                while states.try_recv().is_some() {}
+                while frames.try_recv().is_some() {}
+                let lag0 = frames.lagged() + states.lagged() + setpoints.lagged();
+                faults.blind.store(true, Ordering::SeqCst);
+                let lost = loop {
+                    let d = next(&mut dropouts).await;
+                    if d.msg.lost {
+                        break d;
+                    }
+                };
+                // The last valid pose the mocap actor published before it (its arrival stamp).
+                let mut last_pose = None;
+                while let Some(p) = poses.try_recv() {
+                    if p.stamp_ns <= lost.stamp_ns {
+                        last_pose = Some(p.stamp_ns);
+                    }
+                }
+                let last_valid_ns = lost.msg.last_valid_ns.unwrap();
+                assert_eq!(
+                    last_pose,
+                    Some(last_valid_ns),
+                    "the dropout names the last pose on the bus"
+                );
+                let aborted = loop {
+                    let e = next(&mut events).await;
+                    if e.msg.phase == "aborted" {
+                        break (s(e.stamp_ns), e.msg.detail);
+                    }
+                };
+                let mut framer = Framer::new(None);
+                let commanded = loop {
+                    let f = next(&mut frames).await;
+                    if let Some(m) = set_mode_sent(&mut framer, &f.msg) {
+                        break (s(f.stamp_ns), m);
+                    }
+                };
+                let confirmed_s = loop {
+                    let st = next(&mut states).await;
+                    if st.msg.mode == "AUTO.LOITER" {
+                        break s(st.stamp_ns);
+                    }
+                };
+                // Motive sees the body again.
+                faults.blind.store(false, Ordering::SeqCst);
+                let returned = loop {
+                    let d = next(&mut dropouts).await;
+                    if !d.msg.lost {
+                        break d;
+                    }
+                };
+                // Five simulated seconds after the return: nothing of the trajectory comes back.
+                while setpoints.try_recv().is_some() {}
+                while frames.try_recv().is_some() {}
+                while states.try_recv().is_some() {}
+                let mut after = (0, 0, 0);
+                let mut modes_after = Vec::new();
+                let window = tokio::time::sleep(Duration::from_secs(5));
+                tokio::pin!(window);
+                loop {
+                    tokio::select! {
+                        _ = &mut window => break,
+                        _ = next(&mut setpoints) => after.0 += 1,
+                        f = next(&mut frames) => {
+                            if f.msg.direction == Direction::Out
+                                && f.msg.msg_id == SET_POSITION_TARGET_LOCAL_NED_ID
+                            {
+                                after.1 += 1;
+                            }
+                            if set_mode_sent(&mut framer, &f.msg)
+                                .is_some_and(|m| m.numbers() == Px4Mode::Offboard.numbers())
+                            {
+                                after.2 += 1;
+                            }
+                        }
+                        st = next(&mut states) => {
+                            if !modes_after.contains(&st.msg.mode) {
+                                modes_after.push(st.msg.mode);
+                            }
+                        }
+                    }
+                }
+                // Every frame from the fault on was seen (so the counts below are complete).
+                assert_eq!(frames.lagged() + states.lagged() + setpoints.lagged(), lag0);
+                Dropout {
+                    last_valid_s: s(last_valid_ns),
+                    dropout_s: s(lost.stamp_ns),
+                    aborted,
+                    commanded,
+                    confirmed_s,
+                    returned_s: s(returned.stamp_ns),
+                    after_return: after,
+                    modes_after,
+                }
+            }
+        },
+    );
+    // The experiment ended in the loop, because of the mocap.
+    match &result {
+        Err(ExperimentError::Aborted { phase, detail }) => {
+            assert_eq!(phase, "lissajous");
+            assert!(detail.contains("mocap"), "{detail}");
+        }
+        other => panic!("expected an abort in the loop, got {other:?}"),
+    }
+    assert!(d.aborted.1.contains("mocap dropout"), "{}", d.aborted.1);
+    assert_eq!(
+        d.commanded.1.numbers(),
+        Px4Mode::AutoLoiter.numbers(),
+        "the configured hold"
+    );
+    let reaction = d.commanded.0 - d.last_valid_s;
+    eprintln!(
+        "mocap dropout: last valid pose {:.3} s, dropout event +{:.0} ms, abort +{:.0} ms, \
+         DO_SET_MODE(AUTO.LOITER) sent +{:.0} ms, vehicle in AUTO.LOITER +{:.0} ms; \
+         mocap back at {:.3} s",
+        d.last_valid_s,
+        (d.dropout_s - d.last_valid_s) * 1e3,
+        (d.aborted.0 - d.last_valid_s) * 1e3,
+        reaction * 1e3,
+        (d.confirmed_s - d.last_valid_s) * 1e3,
+        d.returned_s,
+    );
+    assert!(
+        reaction > 0.0 && reaction <= 0.5,
+        "hold commanded {reaction:.3} s after the last valid pose"
+    );
+    assert!(d.returned_s > d.confirmed_s);
+    assert_eq!(
+        d.after_return,
+        (0, 0, 0),
+        "no setpoint published or sent, no OFFBOARD requested after mocap returned"
+    );
+    assert_eq!(d.modes_after, ["AUTO.LOITER"], "the vehicle keeps holding");
+}
