@@ -233,13 +233,13 @@ async fn the_sim_flies_the_paper_mission_on_rtk_fixed_from_relayed_corrections_i
                 }
                 r = seen.changed() => {
                     r.unwrap();
-                    if let Some(s) = *seen.borrow() {
-                        if s.armed {
-                            worst_estimate = worst_estimate.max(s.estimate_error_m);
-                            fixed_throughout &= s.fix == Some(FixType::RtkFixed);
-                            let d = (s.truth[0] - start_truth[0]).hypot(s.truth[1] - start_truth[1]);
-                            farthest = farthest.max(d);
-                        }
+                    if let Some(s) = *seen.borrow()
+                        && s.armed
+                    {
+                        worst_estimate = worst_estimate.max(s.estimate_error_m);
+                        fixed_throughout &= s.fix == Some(FixType::RtkFixed);
+                        let d = (s.truth[0] - start_truth[0]).hypot(s.truth[1] - start_truth[1]);
+                        farthest = farthest.max(d);
                     }
                 }
             }
@@ -289,6 +289,14 @@ async fn the_sim_flies_the_paper_mission_on_rtk_fixed_from_relayed_corrections_i
         flights.extend(read(f, None).unwrap());
     }
     assert_eq!(flights.len(), 1, "one mission flight in {files:?}");
+    // To look at the flight with `parcelgcs analyze` (Fig. 14), keep the log somewhere.
+    if let Some(dir) = std::env::var_os("PARCELGCS_OUTDOOR_LOG_DIR") {
+        for f in &files {
+            let to = std::path::Path::new(&dir).join(f.file_name().unwrap());
+            std::fs::copy(f, &to).unwrap();
+            eprintln!("flight log kept: {}", to.display());
+        }
+    }
     let report = analyze_outdoor(&flights, &OutdoorMission::default()).unwrap();
     eprint!("{}", report.table());
     let r = &report.flights[0];
