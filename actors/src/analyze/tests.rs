@@ -279,7 +279,10 @@ mod outdoor_flights {
             assert!((got - want).abs() < 1e-6, "{got} vs {want}: {r:?}");
         }
         let [n, e] = far_waypoint_ne(&HOME, &OutdoorMission::default());
-        assert!((n.hypot(e) - 50.0).abs() < 1e-4, "the far waypoint is 50 m out");
+        assert!(
+            (n.hypot(e) - 50.0).abs() < 1e-4,
+            "the far waypoint is 50 m out"
+        );
         assert!(
             (r.farthest_m - (n.hypot(e) + 0.8).hypot(0.3)).abs() < 1e-6,
             "{r:?}"
