@@ -27,11 +27,11 @@ use std::time::Duration;
 
 use parcelgcs_actors::bus::{
     Direction, MavlinkFrame, MocapDropout, MocapPose, OffboardEvent, OffboardSetpoint, Stamped,
-    Subscriber, Topic, VehicleState,
+    Subscriber, SupervisorEvent, Topic, VehicleState,
 };
 use parcelgcs_actors::experiment::{self, ExperimentError, ExperimentSettings, Outcome};
 use parcelgcs_actors::offboard::OffboardSettings;
-use parcelgcs_actors::supervisor::{Backoff, Supervisor};
+use parcelgcs_actors::supervisor::{Backoff, Restart, Stage, Supervisor};
 use parcelgcs_actors::{Bus, BusCapacity, Clock};
 use parcelgcs_airframe::{Catalog, PlanSettings, Platform, plan};
 use parcelgcs_config::{
@@ -465,4 +465,141 @@ fn a_mocap_dropout_mid_lissajous_commands_the_configured_hold_within_half_a_seco
         "no setpoint published or sent, no OFFBOARD requested after mocap returned"
     );
     assert_eq!(d.modes_after, ["AUTO.LOITER"], "the vehicle keeps holding");
+}
+
+/// Table 2's phases, in order, of a flight flown to the end.
+const ALL_PHASES: [&str; 9] = [
+    "warmup",
+    "engage",
+    "offboard",
+    "takeoff",
+    "hold_before",
+    "lissajous",
+    "hold_after",
+    "land",
+    "done",
+];
+
+#[test]
+fn an_actor_that_panics_mid_lissajous_is_restarted_on_the_bus_and_the_flight_flies_on_to_the_end() {
+    // A bus consumer beside the flight (what a logger is): it counts mocap poses, and panics once
+    // when told to. Restarted with backoff, as the daemon restarts its loggers and links.
+    let poses_seen = Arc::new(std::sync::atomic::AtomicU64::new(0));
+    let panic_now = Arc::new(AtomicBool::new(false));
+    let (seen, trigger, counted) = (poses_seen.clone(), panic_now.clone(), poses_seen.clone());
+    let (result, (events, panic_at, gap, seen_at_restart)) = fly_with(
+        Flight::short(10.0, OffboardAbort::Land),
+        move |sup, _| {
+            sup.spawn(
+                "probe",
+                Stage::Logger,
+                Restart::Backoff,
+                false,
+                move |ctx| {
+                    let (seen, trigger) = (seen.clone(), trigger.clone());
+                    async move {
+                        let mut poses = ctx.bus.subscribe::<MocapPose>();
+                        loop {
+                            tokio::select! {
+                                _ = ctx.cancel.cancelled() => return Ok(()),
+                                p = poses.recv() => {
+                                    if p.is_err() {
+                                        return Ok(());
+                                    }
+                                    seen.fetch_add(1, Ordering::SeqCst);
+                                    if trigger.swap(false, Ordering::SeqCst) {
+                                        panic!("probe: injected panic");
+                                    }
+                                }
+                            }
+                        }
+                    }
+                },
+            );
+        },
+        move |bus, _| {
+            let mut sup_events = bus.subscribe::<SupervisorEvent>();
+            let mut setpoints = bus.subscribe::<OffboardSetpoint>();
+            async move {
+                let mut panic_at = None;
+                let mut last_sp: Option<u64> = None;
+                let mut gap = 0u64;
+                let mut events = Vec::new();
+                let mut done = false;
+                let mut seen_at_restart = None;
+                while !done {
+                    tokio::select! {
+                        sp = next(&mut setpoints) => {
+                            if let Some(l) = last_sp {
+                                gap = gap.max(sp.stamp_ns - l);
+                            }
+                            last_sp = Some(sp.stamp_ns);
+                            if panic_at.is_none() && sp.msg.phase == "lissajous" && sp.msg.t_s >= 4.0 + 2.0 + 3.0 {
+                                panic_now.store(true, Ordering::SeqCst);
+                                panic_at = Some(sp.stamp_ns);
+                            }
+                            done = sp.msg.phase == "land" && sp.msg.t_s >= 4.0 + 2.0 + 10.0 + 2.0 + 3.9;
+                        }
+                        e = next(&mut sup_events) => {
+                            if e.msg.actor == "probe" {
+                                if e.msg.kind == "started" && e.msg.restarts == 1 {
+                                    seen_at_restart = Some(counted.load(Ordering::SeqCst));
+                                }
+                                events.push(e);
+                            }
+                        }
+                    }
+                }
+                (events, panic_at, gap, seen_at_restart)
+            }
+        },
+    );
+    let outcome = result.unwrap_or_else(|e| panic!("the flight ended early: {e}"));
+    assert_eq!(outcome.phases, ALL_PHASES, "the flight flew on to the end");
+    let panic_at = panic_at.expect("the panic was injected mid-loop");
+    let kinds: Vec<(&str, u32)> = events
+        .iter()
+        .map(|e| (e.msg.kind.as_str(), e.msg.restarts))
+        .collect();
+    assert_eq!(
+        kinds,
+        [
+            ("started", 0),
+            ("failed", 0),
+            ("restarting", 1),
+            ("started", 1)
+        ],
+        "{events:?}"
+    );
+    let failed = &events[1];
+    assert!(
+        failed
+            .msg
+            .detail
+            .contains("panicked: probe: injected panic"),
+        "{}",
+        failed.msg.detail
+    );
+    assert_eq!(
+        events[2].msg.backoff_ms,
+        Some(200),
+        "the default first backoff"
+    );
+    let restarted = events[3].stamp_ns;
+    // The restarted probe is consuming the bus again.
+    let at_restart = seen_at_restart.unwrap();
+    let at_end = poses_seen.load(Ordering::SeqCst);
+    assert!(
+        at_end > at_restart + 60,
+        "poses counted: {at_restart} at the restart, {at_end} at the end"
+    );
+    eprintln!(
+        "panic at {:.3} s, failed +{:.1} ms, restarted +{:.1} ms; longest setpoint gap {:.1} ms",
+        s(panic_at),
+        s(failed.stamp_ns - panic_at) * 1e3,
+        s(restarted - panic_at) * 1e3,
+        s(gap) * 1e3
+    );
+    // 50 Hz stream: the panic beside it does not delay the control path by a period.
+    assert!(gap <= 2 * 20_000_000, "setpoint gap {:.1} ms", s(gap) * 1e3);
 }
