@@ -326,3 +326,36 @@ fn the_paper_mission_in_gusts_on_rtk_fixed_lands_within_half_a_metre_of_home() {
         "the estimate stays on the truth: {est_worst}"
     );
 }
+
+#[test]
+fn gps_raw_int_carries_ground_speed_course_and_accuracies_in_mavlink_units() {
+    let fix = Fix {
+        time_us: 12_345_678,
+        fix_type: FixType::RtkFixed,
+        // 100 m north, 50 m east, 5 m up of PX4 SITL's home.
+        position_ned_m: nalgebra::Vector3::new(100.0, 50.0, -5.0),
+        velocity_ned_m_s: nalgebra::Vector3::new(3.0, 3.0, -0.5),
+        h_acc_m: 0.0086,
+        v_acc_m: 0.0128,
+        s_acc_m_s: 0.02,
+        satellites: 30,
+        hdop: 0.7,
+        vdop: 1.1,
+        correction_age_s: Some(0.4),
+    };
+    let MavMessage::GPS_RAW_INT(g) = gps_raw_int(&fix) else {
+        panic!("GPS_RAW_INT");
+    };
+    assert_eq!(g.time_usec, 12_345_678);
+    assert_eq!(g.fix_type, GpsFixType::GPS_FIX_TYPE_RTK_FIXED);
+    // 100 m of latitude is 100 / 6371000 rad = 8.9932e-4 degrees.
+    assert_eq!(g.lat, 473_977_420 + 8_993);
+    // 50 m of longitude at 47.4 N: 50 / (6371000 cos 47.397742°) rad = 6.6429e-4 degrees.
+    assert_eq!(g.lon, 85_455_940 + 6_643);
+    assert_eq!((g.alt, g.alt_ellipsoid), (493_000, 493_000), "mm above MSL");
+    assert_eq!(g.vel, 424, "ground speed, cm/s");
+    assert_eq!(g.cog, 4500, "course north-east, cdeg");
+    assert_eq!((g.h_acc, g.v_acc, g.vel_acc), (9, 13, 20), "mm, mm, mm/s");
+    assert_eq!((g.eph, g.epv), (70, 110), "HDOP and VDOP x 100");
+    assert_eq!(g.yaw, 0, "no dual-antenna heading");
+}
