@@ -6,6 +6,7 @@ mod configure;
 mod db;
 mod demo;
 mod logging;
+mod logs;
 mod parcel;
 mod plan;
 mod replay;
@@ -57,6 +58,8 @@ enum Command {
     Analyze(analyze::AnalyzeArgs),
     /// A recorded flight (its MCAP files) into Rerun: an .rrd file or a live viewer.
     Replay(replay::ReplayArgs),
+    /// The vehicle's own flight logs over MAVLink's log protocol: list, download.
+    Logs(logs::LogsArgs),
     /// Work with config files.
     Config {
         #[command(subcommand)]
@@ -81,6 +84,13 @@ fn main() -> ExitCode {
             Err(e) => {
                 eprintln!("parcelgcs plan: {e:#}");
                 ExitCode::from(2)
+            }
+        },
+        Command::Logs(args) => match logs::run(&args) {
+            Ok(()) => ExitCode::SUCCESS,
+            Err(e) => {
+                eprintln!("parcelgcs logs: {e:#}");
+                ExitCode::FAILURE
             }
         },
         Command::Demo(args) => match demo::run(&args) {

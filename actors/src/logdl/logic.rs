@@ -59,6 +59,8 @@ pub enum LogError {
     Timeout { what: &'static str, attempts: u32 },
     #[error("the vehicle has no logs")]
     NoLogs,
+    #[error("the vehicle is still armed after {waited_s} s, so its log is still open")]
+    StillArmed { waited_s: u64 },
     #[error("log {id} is {size} bytes, above the {limit}-byte limit")]
     TooLarge { id: u16, size: u32, limit: u32 },
     #[error("log {id} ends at {at} bytes but its entry says {size}")]

@@ -8,8 +8,8 @@
 //!
 //! Entry points: `LogClient::new(handle, bus, target)`, then `list`, `download`, `download_to`
 //! or `archive_newest(dir, name)` (the newest log written to `dir/name.ulg`, its size checked on
-//! disk); `archive_after_flight` runs its own vehicle link for that once the flight's has
-//! stopped.
+//! disk); [`OwnLink`] runs a vehicle link of its own for the client, [`archive_after_flight`]
+//! uses it once the flight's link has stopped.
 //!
 //! Known limits: one transfer at a time per vehicle (the protocol has no transfer id); frames on
 //! a signed link are decoded without the key (the vehicle link already checked them); a
@@ -22,7 +22,7 @@ use std::path::{Path, PathBuf};
 use parcelgcs_protocols::mav::Framer;
 use parcelgcs_protocols::mav::common::MavMessage;
 
-use crate::bus::{Bus, Direction, LogDownloadEvent, MavlinkFrame, Subscriber};
+use crate::bus::{Bus, Direction, LogDownloadEvent, MavlinkFrame, Subscriber, VehicleState};
 use crate::supervisor::{Backoff, Restart, Stage, Supervisor};
 use crate::vehicle::{VehicleHandle, VehicleLink};
 use logic::{
@@ -278,41 +278,90 @@ impl LogClient {
     }
 }
 
-/// After the flight, when the daemon's own vehicle link has stopped: runs a vehicle link of its
-/// own to `vehicle` (one peer at a time, as the SITL vehicle and a serial radio want), archives
-/// the newest log as `dir/<name>.ulg`, and stops that link again. What the demo calls after
-/// landing.
+/// A [`LogClient`] on a vehicle link of its own, for when no other link talks to the vehicle
+/// (after the flight, or from the command line): one peer at a time, as the SITL vehicle and a
+/// serial radio want. [`OwnLink::close`] stops the link.
+pub struct OwnLink {
+    pub client: LogClient,
+    sup: Supervisor,
+}
+
+impl std::fmt::Debug for OwnLink {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("OwnLink")
+            .field("client", &self.client)
+            .finish_non_exhaustive()
+    }
+}
+
+impl OwnLink {
+    pub fn start(bus: &Bus, vehicle: VehicleConfig) -> Self {
+        let target = Target {
+            system: vehicle.target_system,
+            component: vehicle.target_component,
+        };
+        let (link, handle) = VehicleLink::new(vehicle, Vec::new());
+        let link = std::sync::Arc::new(link);
+        let mut sup = Supervisor::new(bus.clone(), Backoff::default());
+        sup.spawn(
+            "log-link",
+            Stage::Link,
+            Restart::Backoff,
+            false,
+            move |ctx| {
+                let link = link.clone();
+                async move { link.run(ctx).await }
+            },
+        );
+        Self {
+            client: LogClient::new(handle, bus.clone(), target),
+            sup,
+        }
+    }
+
+    pub async fn close(self) {
+        let _ = self.sup.shutdown(LINK_STOP).await;
+    }
+}
+
+/// After the flight, when the daemon's own vehicle link has stopped: waits (up to
+/// [`DISARM_WAIT`]) for a heartbeat saying the vehicle is disarmed — its logger closes the log at
+/// disarming, PX4's SDLOG_MODE 0 — then archives the newest log as `dir/<name>.ulg` over an
+/// [`OwnLink`]. What the demo calls after landing.
 pub async fn archive_after_flight(
     bus: &Bus,
     vehicle: VehicleConfig,
     dir: &Path,
     name: &str,
 ) -> Result<(LogEntry, PathBuf), LogError> {
-    let target = Target {
-        system: vehicle.target_system,
-        component: vehicle.target_component,
+    let system = vehicle.target_system;
+    let mut states = bus.subscribe::<VehicleState>();
+    let own = OwnLink::start(bus, vehicle);
+    let disarmed = tokio::time::timeout(DISARM_WAIT, async {
+        while let Ok(s) = states.recv().await {
+            if s.msg.system_id == system && !s.msg.armed {
+                return true;
+            }
+        }
+        false
+    })
+    .await;
+    let r = match disarmed {
+        Ok(true) => own.client.archive_newest(dir, name).await,
+        Ok(false) => Err(LogError::LinkDown),
+        Err(_) => Err(LogError::StillArmed {
+            waited_s: DISARM_WAIT.as_secs(),
+        }),
     };
-    let (link, handle) = VehicleLink::new(vehicle, Vec::new());
-    let link = std::sync::Arc::new(link);
-    let mut sup = Supervisor::new(bus.clone(), Backoff::default());
-    sup.spawn(
-        "log-link",
-        Stage::Link,
-        Restart::Backoff,
-        false,
-        move |ctx| {
-            let link = link.clone();
-            async move { link.run(ctx).await }
-        },
-    );
-    let r = LogClient::new(handle, bus.clone(), target)
-        .archive_newest(dir, name)
-        .await;
-    let _ = sup.shutdown(LINK_STOP).await;
+    own.close().await;
     r
 }
 
-/// How long the after-flight link gets to stop.
+/// How long [`archive_after_flight`] waits for the disarm: AUTO.LAND from the 2 m of Table 2 at
+/// PX4's 0.7 m/s, the land detector and COM_DISARM_LAND take well under this.
+pub const DISARM_WAIT: std::time::Duration = std::time::Duration::from_secs(60);
+
+/// How long an own link gets to stop.
 const LINK_STOP: std::time::Duration = std::time::Duration::from_secs(2);
 
 #[cfg(test)]
