@@ -59,7 +59,7 @@ pub enum ControlResponse {
     Plan { plan: PlanSummary },
     Gains { gains: Gains },
     Uploaded { report: UploadReport },
-    Configured { report: ConfigureReport },
+    Configured { report: Box<ConfigureReport> },
     Error { error: String },
 }
 
@@ -90,10 +90,14 @@ async fn answer(handle: &ConfiguratorHandle, request: ControlRequest) -> Control
             .upload(params)
             .await
             .map_or_else(err, |report| ControlResponse::Uploaded { report }),
-        ControlRequest::Configure(req) => handle
-            .configure(req)
-            .await
-            .map_or_else(err, |report| ControlResponse::Configured { report }),
+        ControlRequest::Configure(req) => {
+            handle
+                .configure(req)
+                .await
+                .map_or_else(err, |report| ControlResponse::Configured {
+                    report: Box::new(report),
+                })
+        }
     }
 }
 
