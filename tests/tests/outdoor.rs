@@ -435,3 +435,143 @@ async fn a_base_on_a_serial_port_is_relayed_frame_by_frame_through_a_socat_pty_p
     assert!(written > 0);
     sup.shutdown(Duration::from_secs(2)).await;
 }
+
+/// A port the system says is free now (str2str cannot bind port 0).
+fn free_port() -> u16 {
+    std::net::TcpListener::bind("127.0.0.1:0")
+        .unwrap()
+        .local_addr()
+        .unwrap()
+        .port()
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn corrections_through_str2str_as_an_ntrip_caster_bring_the_sim_vehicle_to_rtk_fixed() {
+    use parcelgcs_sim::fixtures::box8;
+
+    let mut sitl = SitlConfig {
+        gps: Some(GpsConfig::default()),
+        ..SitlConfig::default()
+    };
+    sitl.sim.mocap = None;
+    let (addr_tx, addr_rx) = oneshot::channel();
+    let (stop_tx, stop_rx) = oneshot::channel::<()>();
+    let (seen_tx, mut seen) = watch::channel(RtcmCounters::default());
+    let sim = tokio::spawn(async move {
+        serve_observed(
+            &box8(),
+            sitl,
+            ServeOptions {
+                speed: SPEED,
+                ..ServeOptions::default()
+            },
+            move |a| {
+                let _ = addr_tx.send(a);
+            },
+            move |v| {
+                seen_tx.send_replace(v.gps().map(|g| g.counters()).unwrap_or_default());
+            },
+            async move {
+                let _ = stop_rx.await;
+            },
+        )
+        .await
+    });
+    let sim_addr = addr_rx.await.unwrap();
+
+    // Base → str2str (TCP client in, NTRIP 1 caster out).
+    let listener = tokio::net::TcpListener::bind("127.0.0.1:0").await.unwrap();
+    let base = listener.local_addr().unwrap();
+    let (base_stop_tx, base_stop_rx) = oneshot::channel::<()>();
+    tokio::spawn(serve_tcp(
+        listener,
+        BaseConfig::default(),
+        Duration::from_secs_f64(1.0 / SPEED),
+        async move {
+            let _ = base_stop_rx.await;
+        },
+    ));
+    let port = free_port();
+    let _caster = tokio::process::Command::new("str2str")
+        .arg("-in")
+        .arg(format!("tcpcli://127.0.0.1:{}", base.port()))
+        .arg("-out")
+        .arg(format!("ntripc://rover:secret@:{port}/PARCEL"))
+        .stdout(Stdio::null())
+        .stderr(Stdio::null())
+        .kill_on_drop(true)
+        .spawn()
+        .expect("str2str (Debian package rtklib) runs");
+    within(async {
+        // Polling the caster's port: the only event a third-party program offers.
+        while tokio::net::TcpStream::connect(("127.0.0.1", port))
+            .await
+            .is_err()
+        {
+            tokio::time::sleep(Duration::from_millis(20)).await;
+        }
+    })
+    .await;
+
+    let bus = Bus::new(Clock::new(), BusCapacity::default());
+    let mut sup = Supervisor::new(bus.clone(), Backoff::default());
+    let (link, handle) =
+        VehicleLink::new(VehicleConfig::new(MavAddress::UdpOut(sim_addr)), Vec::new());
+    let link = Arc::new(link);
+    let mut links = bus.subscribe::<LinkEvent>();
+    let mut events = bus.subscribe::<RtkEvent>();
+    let mut status = bus.subscribe::<RtkStatus>();
+    sup.spawn("vehicle", Stage::Link, Restart::Backoff, true, move |ctx| {
+        let link = link.clone();
+        async move { link.run(ctx).await }
+    });
+    within(async { while !links.recv().await.unwrap().msg.up {} }).await;
+    let mut cfg = RtkConfig::new(RtkSource::Ntrip {
+        host: "127.0.0.1".into(),
+        port,
+        mountpoint: "PARCEL".into(),
+    });
+    cfg.ntrip_version = 1;
+    cfg.user = Some("rover".into());
+    cfg.password = Some("secret".into());
+    cfg.reconnect_initial_ms = 50;
+    cfg.reconnect_max_ms = 400;
+    let relay = Arc::new(RtkRelay::new(cfg, Arc::new(handle.clone())));
+    sup.spawn("rtk", Stage::Source, Restart::Backoff, false, move |ctx| {
+        let r = relay.clone();
+        async move { r.run(ctx).await }
+    });
+
+    // The vehicle's fix, as the relay reports it: 3D, then float, then fixed.
+    let mut fixes = Vec::new();
+    within(async {
+        loop {
+            let e = events.recv().await.unwrap().msg;
+            if e.kind == "fix_changed" {
+                fixes.extend(e.vehicle_fix_type);
+                if e.vehicle_fix_type == Some(6) {
+                    return;
+                }
+            }
+        }
+    })
+    .await;
+    assert_eq!(fixes, [3, 5, 6], "3D, RTK float, RTK fixed");
+    let s = within(async {
+        loop {
+            let s = status.recv().await.unwrap().msg;
+            if s.vehicle_fix_type == Some(6) {
+                return s;
+            }
+        }
+    })
+    .await;
+    assert!(s.source.contains("PARCEL") && s.connected, "{s:?}");
+    let counters = *seen.borrow_and_update();
+    assert!(counters.frames >= 10, "{counters:?}");
+    assert_eq!((counters.rejected, counters.crc_failures), (0, 0));
+    sup.shutdown(Duration::from_secs(2)).await;
+    let _ = stop_tx.send(());
+    let _ = base_stop_tx.send(());
+    let _ = sim.await;
+}
