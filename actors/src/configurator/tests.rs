@@ -248,3 +248,30 @@ fn a_configure_request_is_plain_json_tagged_by_op() {
     );
     assert_eq!(serde_json::from_str::<ControlRequest>(&text).unwrap(), req);
 }
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn an_autotune_runs_off_the_actor_and_returns_validated_gains_near_the_databases() {
+    let dir = tempfile::tempdir().unwrap();
+    let (h, bus, cancel) = start(dir.path());
+    let mut events = bus.subscribe::<ConfiguratorEvent>();
+    let tuned = h
+        .autotune(ParcelSpec::platform(Platform::A), None)
+        .await
+        .unwrap();
+    assert_eq!(tuned.source, GainsSource::Autotune);
+    assert_eq!(tuned.rule, "classic");
+    let v = tuned.validation.expect("an autotune is validated");
+    assert!(v.stable, "{v:?}");
+    assert!(tuned.unfit().is_none());
+    // A is a grid point of the shipped database, tuned the same way.
+    let db = h
+        .lookup_gains(ParcelSpec::platform(Platform::A))
+        .await
+        .unwrap();
+    let rel = |a: f64, b: f64| (a - b).abs() / b.abs();
+    assert!(rel(tuned.roll.p, db.roll.p) < 0.15, "{tuned:?} vs {db:?}");
+    assert!(rel(tuned.pitch.p, db.pitch.p) < 0.15, "{tuned:?} vs {db:?}");
+    let kinds: Vec<String> = std::iter::from_fn(|| events.try_recv().map(|e| e.msg.kind)).collect();
+    assert!(kinds.contains(&"autotune".to_string()), "{kinds:?}");
+    cancel.cancel();
+}
