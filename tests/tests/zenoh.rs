@@ -164,6 +164,7 @@ async fn start_daemon(name: &str, zenoh: &ZenohConfig) -> Daemon {
         )),
         vehicle: Some(vehicle),
         offboard: None,
+        configurator: None,
     };
     let bridge = Arc::new(ZenohBridge::from_config(zenoh, name, targets).unwrap());
     sup.spawn(

@@ -150,6 +150,8 @@ pub struct CommandTargets {
     pub vehicle: Option<VehicleHandle>,
     pub mission: Option<MissionClient>,
     pub offboard: Option<OffboardHandle>,
+    /// The configurator, for the `config/*` queryables.
+    pub configurator: Option<crate::configurator::ConfiguratorHandle>,
 }
 
 /// The list of known command names, for error messages.

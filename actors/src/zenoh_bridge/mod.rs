@@ -11,6 +11,8 @@
 //!   the vehicle's own outcome (the COMMAND_ACK result as the vehicle link reports it, the
 //!   pre-flight report of an experiment start) as JSON, or with a Zenoh error reply when the
 //!   daemon cannot carry the command out (no vehicle link, no offboard actor, unknown name).
+//! - Configuration: the queryable `parcelgcs/<vehicle>/config/*` ([`config_requests`]): plan a
+//!   parcel, look its gains up, autotune it, upload parameters, through the configurator.
 //! - Liveliness: `parcelgcs/<vehicle>/alive/daemon` while the bridge runs, and
 //!   `parcelgcs/<vehicle>/alive/link` while the vehicle's heartbeat is up (declared on the first
 //!   heartbeat, undeclared when the link goes down), so operators see who is up.
@@ -44,6 +46,7 @@
 
 pub mod client;
 pub mod commands;
+pub mod config_requests;
 pub mod keys;
 pub mod session;
 
@@ -128,6 +131,10 @@ impl ZenohBridge {
             .declare_queryable(keys::commands(v))
             .await
             .map_err(|e| format!("declare {}: {e}", keys::commands(v)))?;
+        let configs = session
+            .declare_queryable(keys::configs(v))
+            .await
+            .map_err(|e| format!("declare {}: {e}", keys::configs(v)))?;
         // Declared after the queryables: an operator who sees the token finds them declared.
         let daemon_token = session
             .liveliness()
@@ -158,6 +165,12 @@ impl ZenohBridge {
                     }
                     Err(e) => break Err(format!("command queryable closed: {e}").into()),
                 },
+                q = configs.recv_async() => match q {
+                    Ok(query) => {
+                        tasks.spawn(answer_config(query, self.targets.configurator.clone()));
+                    }
+                    Err(e) => break Err(format!("config queryable closed: {e}").into()),
+                },
                 Some(_) = tasks.join_next(), if !tasks.is_empty() => {}
                 _ = stats.tick() => {
                     ctx.bus.publish(LoggerStats {
@@ -177,6 +190,7 @@ impl ZenohBridge {
         }
         let _ = daemon_token.undeclare().await;
         let _ = commands.undeclare().await;
+        let _ = configs.undeclare().await;
         for (_, p) in publishers.drain() {
             let _ = p.undeclare().await;
         }
@@ -289,6 +303,41 @@ async fn answer_command(query: Query, targets: CommandTargets) {
     };
     if let Err(e) = sent {
         warn!(command = %name, error = %e, "command reply not sent");
+    }
+}
+
+/// Carries out one configuration query and answers it.
+async fn answer_config(
+    query: Query,
+    configurator: Option<crate::configurator::ConfiguratorHandle>,
+) {
+    let name = keys::last_chunk(query.key_expr().as_str()).to_owned();
+    info!(request = %name, "configuration request from zenoh");
+    let body = query
+        .payload()
+        .map(|p| p.to_bytes().into_owned())
+        .unwrap_or_default();
+    let rule = query.parameters().get("rule").map(str::to_owned);
+    let outcome =
+        config_requests::execute(configurator.as_ref(), &name, &body, rule.as_deref()).await;
+    let sent = match outcome {
+        Ok((request, value)) => {
+            query
+                .reply(query.key_expr().clone(), value.to_string())
+                .encoding(Encoding::APPLICATION_JSON.with_schema(request.schema()))
+                .await
+        }
+        Err(e) => {
+            warn!(request = %name, error = %e, "configuration request not served");
+            let body = serde_json::json!({ "request": name, "error": e.to_string() }).to_string();
+            query
+                .reply_err(body)
+                .encoding(Encoding::APPLICATION_JSON)
+                .await
+        }
+    };
+    if let Err(e) = sent {
+        warn!(request = %name, error = %e, "configuration reply not sent");
     }
 }
 

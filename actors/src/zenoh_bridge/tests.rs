@@ -261,3 +261,73 @@ async fn an_operator_sees_the_daemon_alive_gets_its_telemetry_as_json_and_a_refu
     run.await.unwrap().unwrap();
     remote.close().await.unwrap();
 }
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn an_operator_plans_a_parcel_and_looks_its_gains_up_through_the_configurator_queryables() {
+    use crate::configurator::{Configurator, ConfiguratorSettings};
+    let dir = tempfile::tempdir().unwrap();
+    let bus = Bus::new(Clock::new(), BusCapacity::default());
+    let cancel = CancellationToken::new();
+    let ctx = |name| ActorCtx {
+        name,
+        bus: bus.clone(),
+        cancel: cancel.clone(),
+        restarts: 0,
+    };
+    let (configurator, handle) = Configurator::new(
+        ConfiguratorSettings {
+            output_dir: dir.path().to_path_buf(),
+            ..ConfiguratorSettings::default()
+        },
+        None,
+    );
+    let configurator = tokio::spawn(configurator.run(ctx("configurator")));
+    let port = free_port();
+    let bridge = ZenohBridge::new(
+        "unit2",
+        peer_config(Some(port), None),
+        CommandTargets {
+            configurator: Some(handle),
+            ..CommandTargets::default()
+        },
+    );
+    let bridge_ctx = ctx("zenoh");
+    let run = tokio::spawn(async move { bridge.run(bridge_ctx).await.map_err(|e| e.to_string()) });
+    let remote = Remote::open(peer_config(None, Some(port))).await.unwrap();
+    remote.wait_alive("unit2", "daemon", WAIT).await.unwrap();
+
+    let parcel = serde_json::json!({ "platform": "A" });
+    let plan = remote.config("unit2", "plan", &parcel, WAIT).await.unwrap();
+    assert!(plan["modules"].as_u64().unwrap() >= 4, "{plan}");
+    assert!(
+        plan["mass_kg"].as_f64().unwrap() > 0.42,
+        "parcel A is 420 g: {plan}"
+    );
+    let gains = remote
+        .config("unit2", "gains", &parcel, WAIT)
+        .await
+        .unwrap();
+    assert_eq!(gains["source"], "database", "{gains}");
+    assert!(gains["roll"]["p"].as_f64().unwrap() > 0.0, "{gains}");
+
+    let bad = remote
+        .config("unit2", "plan", &serde_json::json!({ "wings": 2 }), WAIT)
+        .await
+        .unwrap_err();
+    assert!(bad.to_string().contains("not a parcel spec"), "{bad}");
+    let upload = remote
+        .config(
+            "unit2",
+            "upload",
+            &serde_json::json!([["MC_ROLLRATE_P", { "Real": 0.15 }]]),
+            WAIT,
+        )
+        .await
+        .unwrap_err();
+    assert!(upload.to_string().contains("no vehicle link"), "{upload}");
+
+    cancel.cancel();
+    run.await.unwrap().unwrap();
+    configurator.await.unwrap().unwrap();
+    remote.close().await.unwrap();
+}
