@@ -736,6 +736,48 @@ mod tests {
     }
 
     #[test]
+    fn each_arm_cycle_is_its_own_log_and_the_oldest_go_beyond_the_limit() {
+        let drone = fixtures::quad_x();
+        let mut sim = Sim::new(&drone, SimConfig::default()).unwrap();
+        let mut s = LogServer::new();
+        sim.step(2.0);
+        for cycle in 0..MAX_LOGS + 2 {
+            sim.arm().unwrap();
+            for _ in 0..(10 + cycle) {
+                sim.step(0.001);
+                s.record(&sim, &[]);
+            }
+            sim.disarm();
+            sim.step(0.001);
+            s.record(&sim, &[]);
+        }
+        assert_eq!(s.logs().len(), MAX_LOGS);
+        let r = s.handle_all(&MavMessage::LOG_REQUEST_LIST(LOG_REQUEST_LIST_DATA {
+            start: 0,
+            end: 0xffff,
+            ..Default::default()
+        }));
+        let ids: Vec<u16> = r
+            .iter()
+            .filter_map(|m| match m {
+                MavMessage::LOG_ENTRY(e) => Some(e.id),
+                _ => None,
+            })
+            .collect();
+        assert_eq!(ids, (0..MAX_LOGS as u16).collect::<Vec<_>>());
+        // The two oldest (the shortest flights) were dropped: sizes grow with the cycle.
+        let sizes: Vec<usize> = s.logs().iter().map(|l| l.bytes.len()).collect();
+        assert!(sizes.windows(2).all(|w| w[0] <= w[1]), "{sizes:?}");
+        // A sub-range of the list.
+        let r = s.handle_all(&MavMessage::LOG_REQUEST_LIST(LOG_REQUEST_LIST_DATA {
+            start: 3,
+            end: 4,
+            ..Default::default()
+        }));
+        assert_eq!(r.len(), 2);
+    }
+
+    #[test]
     fn one_arm_cycle_writes_one_ulog_with_the_px4_topics() {
         let drone = fixtures::quad_x();
         let mut sim = Sim::new(&drone, SimConfig::default()).unwrap();
