@@ -269,11 +269,10 @@ impl ULogWriter {
             .ok_or_else(|| ULogError::UnknownFormat {
                 name: format.into(),
             })?;
-        let msg_id =
-            u16::try_from(self.subscriptions.len()).map_err(|_| ULogError::TooLong {
-                kind: 'A',
-                len: self.subscriptions.len(),
-            })?;
+        let msg_id = u16::try_from(self.subscriptions.len()).map_err(|_| ULogError::TooLong {
+            kind: 'A',
+            len: self.subscriptions.len(),
+        })?;
         let mut payload = Vec::with_capacity(3 + format.len());
         payload.push(multi_id);
         payload.extend_from_slice(&msg_id.to_le_bytes());
