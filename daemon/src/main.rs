@@ -9,6 +9,7 @@ mod logging;
 mod logs;
 mod parcel;
 mod plan;
+mod remote;
 mod replay;
 mod run;
 mod sim;
@@ -60,6 +61,8 @@ enum Command {
     Replay(replay::ReplayArgs),
     /// The vehicle's own flight logs over MAVLink's log protocol: list, download.
     Logs(logs::LogsArgs),
+    /// A remote operator's client over Zenoh: list vehicles, watch telemetry, send commands.
+    Remote(remote::RemoteArgs),
     /// Work with config files.
     Config {
         #[command(subcommand)]
@@ -139,6 +142,13 @@ fn main() -> ExitCode {
             Ok(()) => ExitCode::SUCCESS,
             Err(e) => {
                 eprintln!("parcelgcs sim: {e:#}");
+                ExitCode::FAILURE
+            }
+        },
+        Command::Remote(args) => match remote::run(&args) {
+            Ok(()) => ExitCode::SUCCESS,
+            Err(e) => {
+                eprintln!("parcelgcs remote: {e:#}");
                 ExitCode::FAILURE
             }
         },

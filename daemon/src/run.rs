@@ -45,6 +45,7 @@ async fn run_async(cfg: parcelgcs_config::Config, log_layer: BusLogLayer) -> any
     let vehicle = crate::wiring::spawn_vehicle(&mut sup, &cfg);
     crate::wiring::spawn_sources(&mut sup, &cfg, vehicle.as_ref());
     crate::wiring::spawn_control(&mut sup, &cfg, vehicle.as_ref(), backoff);
+    crate::wiring::spawn_zenoh(&mut sup, &cfg, vehicle.as_ref())?;
     // Kept for the front ends that will ask it too (the Zenoh bridge's queryables).
     let _configurator =
         crate::wiring::spawn_configurator(&mut sup, &cfg, vehicle.as_ref()).await?;

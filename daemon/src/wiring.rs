@@ -8,6 +8,7 @@ use parcelgcs_actors::configurator::{
 use parcelgcs_actors::rtk::RtkRelay;
 use parcelgcs_actors::supervisor::{Backoff, Restart, Stage, Supervisor};
 use parcelgcs_actors::vehicle::{VehicleHandle, VehicleLink};
+use parcelgcs_actors::zenoh_bridge::{CommandTargets, ZenohBridge};
 use parcelgcs_actors::{iox, mcap_log, mocap, rerun_log};
 use parcelgcs_config::Config;
 
@@ -176,4 +177,51 @@ pub async fn spawn_configurator(
         },
     );
     Ok(Some(handle))
+}
+
+/// The Zenoh bridge for remote operators, in the logger stage (it stops after the vehicle link,
+/// so operators see the shutdown); restarted with backoff while the router is unreachable. Its
+/// commands go through the vehicle link and a mission client on it. A Zenoh config file that
+/// cannot be read refuses the start.
+pub fn spawn_zenoh(
+    sup: &mut Supervisor,
+    cfg: &Config,
+    vehicle: Option<&VehicleHandle>,
+) -> anyhow::Result<()> {
+    let Some(z) = &cfg.zenoh else {
+        return Ok(());
+    };
+    let mission = match (vehicle, &cfg.vehicle) {
+        (Some(h), Some(v)) => Some(parcelgcs_actors::mission::MissionClient::new(
+            h.clone(),
+            sup.bus().clone(),
+            parcelgcs_actors::mission::logic::Target {
+                system: v.target_system,
+                component: v.target_component,
+            },
+        )),
+        _ => None,
+    };
+    let targets = CommandTargets {
+        vehicle: vehicle.cloned(),
+        mission,
+        offboard: None,
+        configurator: None,
+    };
+    let bridge = std::sync::Arc::new(ZenohBridge::from_config(
+        z,
+        &cfg.daemon.vehicle_name,
+        targets,
+    )?);
+    sup.spawn(
+        "zenoh",
+        Stage::Logger,
+        Restart::Backoff,
+        false,
+        move |ctx| {
+            let bridge = bridge.clone();
+            async move { bridge.run(ctx).await }
+        },
+    );
+    Ok(())
 }
