@@ -275,3 +275,43 @@ async fn an_autotune_runs_off_the_actor_and_returns_validated_gains_near_the_dat
     assert!(kinds.contains(&"autotune".to_string()), "{kinds:?}");
     cancel.cancel();
 }
+
+#[tokio::test(start_paused = true)]
+async fn a_vehicle_that_never_answers_times_out_after_exactly_the_configured_attempts() {
+    use crate::vehicle::VehicleLink;
+    use parcelgcs_config::{MavAddress, VehicleConfig};
+    // The link is built but not run: what is sent waits in its mailbox, and nothing answers.
+    let (link, vehicle) = VehicleLink::new(
+        VehicleConfig::new(MavAddress::UdpOut("127.0.0.1:9".parse().unwrap())),
+        Vec::new(),
+    );
+    let bus = Bus::new(Clock::new(), BusCapacity::default());
+    let settings = UploadSettings {
+        timeout_ns: 1_000_000_000,
+        retries: 3,
+        window: 4,
+        ..UploadSettings::default()
+    };
+    let params: Vec<(String, ParamValue)> = (0..6)
+        .map(|i| (format!("CA_ROTOR{i}_PX"), ParamValue::Real(0.1)))
+        .collect();
+    let started = tokio::time::Instant::now();
+    let report = upload_params(&vehicle, &bus, Target::default(), &params, settings)
+        .await
+        .unwrap();
+    // Four PARAM_SETs and four PARAM_REQUEST_READs a second apart, then the verdict.
+    assert_eq!(started.elapsed(), std::time::Duration::from_secs(8));
+    assert_eq!(report.count(ParamStatus::TimedOut), 6, "{report:#?}");
+    for p in &report.params[..4] {
+        assert_eq!((p.sets_sent, p.reads_sent), (4, 4), "{p:?}");
+    }
+    for p in &report.params[4..] {
+        assert_eq!(p.sets_sent, 0, "a silent window stops the rest: {p:?}");
+    }
+    // Once the link is gone for good, the upload says so instead of reporting time-outs.
+    drop(link);
+    assert_eq!(
+        upload_params(&vehicle, &bus, Target::default(), &params, settings).await,
+        Err(UploadError::LinkDown)
+    );
+}
