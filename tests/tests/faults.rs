@@ -26,8 +26,8 @@ use std::sync::{Arc, Mutex};
 use std::time::Duration;
 
 use parcelgcs_actors::bus::{
-    Direction, MavlinkFrame, MocapDropout, MocapPose, OffboardEvent, OffboardSetpoint, Stamped,
-    Subscriber, SupervisorEvent, Topic, VehicleState,
+    Direction, LinkEvent, MavlinkFrame, MocapDropout, MocapPose, OffboardEvent, OffboardSetpoint,
+    Stamped, Subscriber, SupervisorEvent, Topic, VehicleState,
 };
 use parcelgcs_actors::experiment::{self, ExperimentError, ExperimentSettings, Outcome};
 use parcelgcs_actors::offboard::OffboardSettings;
@@ -57,6 +57,8 @@ struct Faults {
     cut: Arc<AtomicBool>,
     /// Every COMMAND_LONG that reached the vehicle: (command, confirmation).
     received_commands: Arc<Mutex<Vec<(MavCmd, u8, [f32; 7])>>>,
+    /// The vehicle's latest HEARTBEAT as it left the vehicle (cut or not): custom mode, armed.
+    vehicle_heartbeat: Arc<Mutex<Option<(u32, bool)>>>,
 }
 
 /// The next message of a subscription; the bus never closes while the rig holds it.
@@ -102,6 +104,7 @@ async fn relay(front: UdpSocket, vehicle: SocketAddr, faults: Faults) {
     back.connect(vehicle).await.unwrap();
     let mut peer: Option<SocketAddr> = None;
     let mut framer = Framer::new(None);
+    let mut back_framer = Framer::new(None);
     let (mut a, mut b) = (vec![0u8; 65536], vec![0u8; 65536]);
     loop {
         tokio::select! {
@@ -122,6 +125,13 @@ async fn relay(front: UdpSocket, vehicle: SocketAddr, faults: Faults) {
             }
             r = back.recv(&mut b) => {
                 let Ok(n) = r else { return };
+                for m in decode(&mut back_framer, &b[..n]) {
+                    if let MavMessage::HEARTBEAT(h) = m {
+                        // MAV_MODE_FLAG_SAFETY_ARMED.
+                        let armed = h.base_mode.bits() & 0x80 != 0;
+                        *faults.vehicle_heartbeat.lock().unwrap() = Some((h.custom_mode, armed));
+                    }
+                }
                 if faults.cut.load(Ordering::SeqCst) {
                     continue;
                 }
@@ -602,4 +612,192 @@ fn an_actor_that_panics_mid_lissajous_is_restarted_on_the_bus_and_the_flight_fli
     );
     // 50 Hz stream: the panic beside it does not delay the control path by a period.
     assert!(gap <= 2 * 20_000_000, "setpoint gap {:.1} ms", s(gap) * 1e3);
+}
+
+/// What the link-loss scenario saw.
+struct LinkLoss {
+    cut_s: f64,
+    down: (f64, String),
+    restored_s: f64,
+    up: (f64, String),
+    aborted: Option<(f64, String)>,
+    /// The first VehicleState after the link came back, and the vehicle's own heartbeat then.
+    resync: (f64, String, bool),
+    vehicle_then: Option<(u32, bool)>,
+    /// COMMAND_LONGs the link sent from the cut on: (command, confirmation).
+    sent: Vec<(MavCmd, u8)>,
+    /// COMMAND_LONGs that reached the vehicle during the whole flight.
+    received: Vec<(MavCmd, u8, [f32; 7])>,
+}
+
+#[test]
+fn a_vehicle_link_cut_mid_flight_goes_down_and_up_on_the_bus_resynchronises_the_state_and_delivers_no_command_twice()
+ {
+    let (result, l) = fly_with(
+        Flight::short(20.0, OffboardAbort::Land),
+        |_, _| {},
+        |bus, faults| {
+            let mut setpoints = bus.subscribe::<OffboardSetpoint>();
+            let mut links = bus.subscribe::<LinkEvent>();
+            let mut states = bus.subscribe::<VehicleState>();
+            let mut events = bus.subscribe::<OffboardEvent>();
+            let mut frames = bus.subscribe::<MavlinkFrame>();
+            let clock = bus.clock().clone();
+            async move {
+                loop {
+                    let sp = next(&mut setpoints).await;
+                    if sp.msg.phase == "lissajous" && sp.msg.t_s >= 4.0 + 2.0 + 3.0 {
+                        break;
+                    }
+                }
+                while links.try_recv().is_some() {}
+                while events.try_recv().is_some() {}
+                while frames.try_recv().is_some() {}
+                let lag0 = frames.lagged();
+                faults.cut.store(true, Ordering::SeqCst);
+                let cut_s = s(clock.now());
+                let mut framer = Framer::new(None);
+                let mut sent = Vec::new();
+                let mut aborted = None;
+                let mut down = None;
+                let mut up = None;
+                let mut resync = None;
+                let mut restored_s = None;
+                // The cable stays out for 5 s of simulated time; then until the link is up, its
+                // state re-read, and 5 s more to see what else crosses.
+                let restore = tokio::time::sleep(Duration::from_secs(5));
+                tokio::pin!(restore);
+                let mut settle: Option<tokio::time::Instant> = None;
+                loop {
+                    let until = settle
+                        .unwrap_or_else(|| tokio::time::Instant::now() + Duration::from_secs(3600));
+                    tokio::select! {
+                        _ = &mut restore, if restored_s.is_none() => {
+                            faults.cut.store(false, Ordering::SeqCst);
+                            restored_s = Some(s(clock.now()));
+                        }
+                        _ = tokio::time::sleep_until(until) => break,
+                        e = next(&mut links) => {
+                            let at = (s(e.stamp_ns), e.msg.reason.clone());
+                            if !e.msg.up && down.is_none() {
+                                down = Some(at);
+                            } else if e.msg.up && restored_s.is_some() && up.is_none() {
+                                up = Some(at);
+                            }
+                        }
+                        st = next(&mut states) => {
+                            if up.is_some() && resync.is_none() {
+                                resync = Some((
+                                    s(st.stamp_ns),
+                                    st.msg.mode.clone(),
+                                    st.msg.armed,
+                                    *faults.vehicle_heartbeat.lock().unwrap(),
+                                ));
+                                settle = Some(tokio::time::Instant::now() + Duration::from_secs(5));
+                            }
+                        }
+                        e = next(&mut events) => {
+                            if e.msg.phase == "aborted" {
+                                aborted = Some((s(e.stamp_ns), e.msg.detail));
+                            }
+                        }
+                        f = next(&mut frames) => {
+                            if f.msg.direction == Direction::Out && f.msg.msg_id == COMMAND_LONG_ID {
+                                for m in decode(&mut framer, &f.msg.bytes) {
+                                    if let MavMessage::COMMAND_LONG(c) = m {
+                                        sent.push((c.command, c.confirmation));
+                                    }
+                                }
+                            }
+                        }
+                    }
+                }
+                assert_eq!(frames.lagged(), lag0, "every frame sent was seen");
+                let (at, mode, armed, vehicle_then) = resync.unwrap();
+                LinkLoss {
+                    cut_s,
+                    down: down.unwrap(),
+                    restored_s: restored_s.unwrap(),
+                    up: up.unwrap(),
+                    aborted,
+                    resync: (at, mode, armed),
+                    vehicle_then,
+                    sent,
+                    received: faults.received_commands.lock().unwrap().clone(),
+                }
+            }
+        },
+    );
+    eprintln!(
+        "link cut at {:.3} s; down +{:.0} ms ({}); abort +{:.0} ms; restored +{:.0} ms; \
+         up +{:.0} ms ({}); state re-read +{:.0} ms: {} armed {}; sent since the cut {:?}",
+        l.cut_s,
+        (l.down.0 - l.cut_s) * 1e3,
+        l.down.1,
+        (l.aborted.as_ref().unwrap().0 - l.cut_s) * 1e3,
+        (l.restored_s - l.cut_s) * 1e3,
+        (l.up.0 - l.cut_s) * 1e3,
+        l.up.1,
+        (l.resync.0 - l.cut_s) * 1e3,
+        l.resync.1,
+        l.resync.2,
+        l.sent,
+    );
+    match &result {
+        Err(ExperimentError::Aborted { phase, detail }) => {
+            assert_eq!(phase, "lissajous");
+            assert_eq!(detail, "vehicle link lost");
+        }
+        other => panic!("expected an abort in the loop, got {other:?}"),
+    }
+    // Down once the vehicle's heartbeats (1 Hz) have been missing for the link timeout (3 s).
+    assert_eq!(l.down.1, "no heartbeat for 3000 ms");
+    let down_after = l.down.0 - l.cut_s;
+    assert!(
+        (2.0..=3.0).contains(&down_after),
+        "down after {down_after:.3} s"
+    );
+    // The abort follows the link-down event at once.
+    let (abort_s, _) = l.aborted.as_ref().unwrap();
+    assert!(*abort_s >= l.down.0 && abort_s - l.down.0 < 0.05);
+    // Up again with the vehicle's first heartbeat after the cable is back (within a period).
+    assert_eq!(l.up.1, "heartbeat received");
+    assert!(l.up.0 > l.restored_s && l.up.0 - l.restored_s <= 1.0);
+    // The state re-read after the return is the vehicle's own: mode and armed from its heartbeat.
+    let (custom_mode, armed) = l.vehicle_then.unwrap();
+    assert_eq!(l.resync.1, Px4Mode::from_custom_mode(custom_mode).name());
+    assert_eq!(l.resync.2, armed);
+    // The land the abort asked for was re-sent (confirmation counting up) while the link was
+    // down and stopped at its ACK: every attempt is a new confirmation, none after the one that
+    // got through, and that one reached the vehicle exactly once.
+    let land = Px4Mode::AutoLand.numbers();
+    let is_land = |c: &(MavCmd, u8, [f32; 7])| {
+        c.0 == MavCmd::MAV_CMD_DO_SET_MODE && (c.2[1] as u8, c.2[2] as u8) == land
+    };
+    let landed: Vec<u8> = l
+        .received
+        .iter()
+        .filter(|c| is_land(c))
+        .map(|c| c.1)
+        .collect();
+    assert_eq!(landed.len(), 1, "land delivered {landed:?}");
+    let confirmations: Vec<u8> = l.sent.iter().map(|c| c.1).collect();
+    assert!(
+        l.sent.iter().all(|c| c.0 == MavCmd::MAV_CMD_DO_SET_MODE),
+        "{:?}",
+        l.sent
+    );
+    assert_eq!(
+        confirmations,
+        (0..=landed[0]).collect::<Vec<_>>(),
+        "retries until the one that got through, none after it"
+    );
+    // And no COMMAND_LONG of the whole flight reached the vehicle twice.
+    let mut seen = std::collections::BTreeSet::new();
+    for c in &l.received {
+        assert!(
+            seen.insert((c.0 as u32, c.1, c.2.map(f32::to_bits))),
+            "{c:?} delivered twice"
+        );
+    }
 }
