@@ -31,6 +31,11 @@ pub struct SimArgs {
     /// the daemon's `[battery]` transport at the other end (e.g. of a `socat` pty pair).
     #[arg(long)]
     pub slcan: Option<PathBuf>,
+    /// Fit the vehicle with a GNSS receiver (u-blox F9P-like: 3D fix, RTK float and fixed on the
+    /// GPS_RTCM_DATA the ground station relays) for outdoor flights; without it the vehicle is
+    /// the paper's indoor drone, on the simulator's own motion capture.
+    #[arg(long)]
+    pub gps: bool,
 }
 
 pub fn run(args: &SimArgs) -> anyhow::Result<()> {
@@ -60,6 +65,12 @@ pub fn run(args: &SimArgs) -> anyhow::Result<()> {
         slcan: args.slcan.clone(),
         ..ServeOptions::default()
     };
+    let mut sitl = SitlConfig::default();
+    if args.gps {
+        // Outdoors: GNSS and compass, no motion capture.
+        sitl.gps = Some(parcelgcs_sim::gps::GpsConfig::default());
+        sitl.sim.mocap = None;
+    }
     let rt = tokio::runtime::Builder::new_current_thread()
         .enable_all()
         .build()?;
@@ -69,7 +80,7 @@ pub fn run(args: &SimArgs) -> anyhow::Result<()> {
         };
         serve(
             &drone,
-            SitlConfig::default(),
+            sitl,
             options,
             |local| {
                 eprintln!(

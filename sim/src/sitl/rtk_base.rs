@@ -16,7 +16,9 @@
 //!
 //! Known limits: the observations are not physically consistent (no orbit model): they are
 //! realistic in size, structure and CRC, which is what a relay and PX4's reassembly see. The
-//! simulated vehicle's GPS does not consume them (see the module doc of [`super::logic`]).
+//! simulated vehicle's GPS module ([`super::gps`]) reassembles and counts them, and treats a
+//! station message plus observations arriving in time as complete corrections; it does not solve
+//! positions from their contents.
 
 use std::sync::Arc;
 use std::sync::atomic::{AtomicU64, Ordering};
