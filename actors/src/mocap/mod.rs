@@ -9,9 +9,11 @@
 //! to it. In multicast mode a second socket binds the data port (SO_REUSEADDR, so other NatNet
 //! clients on the host can share it) and joins the group on `local_address`'s interface.
 //!
-//! The control path (datagram → [`logic::MocapLogic::step`] → `VehicleHandle::send`) never
-//! waits: the arrival time is taken as the datagram is read, ODOMETRY is the first output and
-//! is queued with `try_send`, bus publishing never blocks and nothing is logged per frame.
+//! The control path (datagram → [`logic::MocapLogic::step`] → `VehicleHandle::send_priority`)
+//! never waits and has one task wake-up, the datagram's: the arrival time is taken as the
+//! datagram is read, ODOMETRY is the first output and goes through the vehicle link's priority
+//! lane (on a UDP link, written to the vehicle socket from this task; on TCP or serial, queued
+//! ahead of the link's mailbox), bus publishing never blocks and nothing is logged per frame.
 //!
 //! Known limits: IPv4 only (NatNet is); one rigid body per actor.
 
@@ -20,6 +22,7 @@ pub mod logic;
 use std::net::{Ipv4Addr, SocketAddr, SocketAddrV4};
 
 use parcelgcs_config::{MocapConfig, MocapMode};
+use parcelgcs_protocols::mav::common::MavMessage;
 use tokio::net::UdpSocket;
 use tokio::sync::watch;
 use tracing::{info, warn};
@@ -194,7 +197,12 @@ impl MocapActor {
         for o in out.drain(..) {
             match o {
                 Output::Vehicle(m) => {
+                    // ODOMETRY takes the link's priority lane (written to the vehicle socket from
+                    // this task on UDP); parameter traffic is bulk and goes through the mailbox.
                     let refused = match &self.vehicle {
+                        Some(v) if matches!(*m, MavMessage::ODOMETRY(_)) => {
+                            v.send_priority(*m).is_err()
+                        }
                         Some(v) => v.send(*m).is_err(),
                         None => false,
                     };

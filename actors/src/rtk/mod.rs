@@ -14,9 +14,11 @@
 //! cancelled, or with an error when a `tcpin:` port cannot be bound (then the supervisor's
 //! restart policy applies).
 //!
-//! Known limits: GPS_RTCM_DATA goes through the vehicle link's ordinary mailbox (`send`), in
-//! order with the other traffic queued there; a full mailbox loses the message (counted as a
-//! send failure) rather than delaying the relay.
+//! GPS_RTCM_DATA takes the vehicle link's priority lane (`send_priority`), ahead of the bulk
+//! traffic in its mailbox (issue 8): on a UDP link it is written from this task, on a telemetry
+//! radio (serial) it is queued in front of the mailbox. Known limit: a full priority queue (the
+//! link down for long) loses the message (counted as a send failure) rather than delaying the
+//! relay.
 
 pub mod logic;
 pub mod source;
@@ -42,13 +44,13 @@ use source::{Source, SourceError};
 
 /// Where relayed messages go: the vehicle link, or (in tests and benches) any sink.
 pub trait RtcmSink: Send + Sync + 'static {
-    /// Hands one GPS_RTCM_DATA to the link; false when it was refused (a full mailbox).
+    /// Hands one GPS_RTCM_DATA to the link; false when it was refused (a full queue).
     fn send(&self, msg: MavMessage) -> bool;
 }
 
 impl RtcmSink for VehicleHandle {
     fn send(&self, msg: MavMessage) -> bool {
-        VehicleHandle::send(self, msg).is_ok()
+        VehicleHandle::send_priority(self, msg).is_ok()
     }
 }
 

@@ -8,12 +8,19 @@
 //! mavlink-router does), and publishes every frame it reads or writes on the vehicle link as a
 //! [`MavlinkFrame`] so a flight can be replayed from the log. Routes run in their own tasks with
 //! bounded queues: a slow or dead GCS endpoint loses frames (counted), never the vehicle link.
+//!
+//! Latency-critical messages (ODOMETRY, GPS_RTCM_DATA) take the [`lane`] instead of the mailbox
+//! ([`VehicleHandle::send_priority`]): on UDP they are written to the socket from the caller's
+//! task, on streams they are queued ahead of everything else. The lane and the loop share one
+//! encoder, so sequence numbers and signing timestamps stay in wire order.
 
+pub mod lane;
 pub mod logic;
 pub mod transport;
 
 use std::net::SocketAddr;
 use std::sync::Arc;
+use std::sync::atomic::Ordering;
 use std::time::{Duration, SystemTime, UNIX_EPOCH};
 
 use parcelgcs_config::{MavAddress, RouteConfig, VehicleConfig};
@@ -45,6 +52,7 @@ enum Request {
 #[derive(Debug, Clone)]
 pub struct VehicleHandle {
     tx: mpsc::Sender<Request>,
+    lane: Arc<lane::Lane>,
     local_addr: watch::Receiver<Option<SocketAddr>>,
 }
 
@@ -79,6 +87,14 @@ impl VehicleHandle {
             })
     }
 
+    /// Sends a latency-critical message (ODOMETRY, GPS_RTCM_DATA) ahead of the mailbox: on a UDP
+    /// link the datagram is written from the caller's task before this returns; on TCP or serial
+    /// it is queued in front of everything in the mailbox. Never waits; fails only when the
+    /// priority queue is full (the link restarting for long) or the link is gone.
+    pub fn send_priority(&self, msg: MavMessage) -> Result<(), LinkError> {
+        self.lane.send(msg)
+    }
+
     /// The vehicle socket's local address once bound (port 0 in tests).
     pub async fn local_addr(&self) -> Option<SocketAddr> {
         let mut rx = self.local_addr.clone();
@@ -93,6 +109,8 @@ pub struct VehicleLink {
     cfg: VehicleConfig,
     routes: Vec<RouteConfig>,
     mailbox: Arc<Mutex<mpsc::Receiver<Request>>>,
+    priority: Arc<Mutex<mpsc::Receiver<Box<MavMessage>>>>,
+    lane: Arc<lane::Lane>,
     local_addr: watch::Sender<Option<SocketAddr>>,
 }
 
@@ -104,26 +122,41 @@ const ROUTE_QUEUE: usize = 1024;
 impl VehicleLink {
     pub fn new(cfg: VehicleConfig, routes: Vec<RouteConfig>) -> (Self, VehicleHandle) {
         let (tx, rx) = mpsc::channel(MAILBOX);
+        let (prio_tx, prio_rx) = mpsc::channel(lane::PRIORITY_QUEUE);
+        let lane = Arc::new(lane::Lane::new(prio_tx));
         let (addr_tx, addr_rx) = watch::channel(None);
         let link = Self {
             cfg,
             routes,
             mailbox: Arc::new(Mutex::new(rx)),
+            priority: Arc::new(Mutex::new(prio_rx)),
+            lane: lane.clone(),
             local_addr: addr_tx,
         };
         (
             link,
             VehicleHandle {
                 tx,
+                lane,
                 local_addr: addr_rx,
             },
         )
+    }
+
+    /// Whether the priority lane writes UDP datagrams from the caller's task (`true`, the
+    /// default) or queues them for the link's loop like on TCP and serial (`false`: one task
+    /// hop more; what `benches/mocap.rs` compares the direct write against).
+    pub fn set_direct_lane(&self, direct: bool) {
+        self.lane.set_direct(direct);
     }
 
     /// One run of the link, until cancelled or the transport fails.
     pub async fn run(&self, ctx: ActorCtx) -> ActorResult {
         let Ok(mut mailbox) = self.mailbox.clone().try_lock_owned() else {
             return Err("another run of the vehicle link still holds the mailbox".into());
+        };
+        let Ok(mut priority) = self.priority.clone().try_lock_owned() else {
+            return Err("another run of the vehicle link still holds the priority queue".into());
         };
         let bus = ctx.bus.clone();
         let clock = *bus.clock();
@@ -142,7 +175,15 @@ impl VehicleLink {
             None => None,
         };
         let mut framer = Framer::new(signing.clone());
-        let mut encoder = Encoder::new(self.cfg.system_id, self.cfg.component_id, signing);
+        self.lane.install(lane::RunTx {
+            encoder: Encoder::new(self.cfg.system_id, self.cfg.component_id, signing),
+            udp: vehicle.udp().map(|(sock, peer)| lane::UdpTx { sock, peer }),
+            bus: bus.clone(),
+            system_id: self.cfg.system_id,
+            component_id: self.cfg.component_id,
+        });
+        let _installed = lane::Installed(&self.lane);
+        let mut peer = vehicle.udp_peer();
         let mut logic = LinkLogic::new(link_params(&self.cfg), clock.now());
 
         // Routes: a task each, frames in through one bounded queue, out through one per route.
@@ -175,6 +216,11 @@ impl VehicleLink {
         let mut buf = vec![0u8; 65_536];
 
         loop {
+            // Priority first, every turn: whatever woke the loop, queued ODOMETRY and RTCM go out
+            // before the mailbox is looked at again.
+            while let Ok(m) = priority.try_recv() {
+                self.send_encoded(&bus, &mut vehicle, &m).await;
+            }
             let deadline = clock.instant_of(logic.next_deadline());
             let outputs = tokio::select! {
                 _ = ctx.cancel.cancelled() => {
@@ -184,6 +230,12 @@ impl VehicleLink {
                 chunk = vehicle.recv(&mut buf) => {
                     let now = clock.now();
                     let chunk = chunk.map_err(|e| format!("vehicle link receive: {e}"))?;
+                    let now_peer = vehicle.udp_peer();
+                    if now_peer != peer && let Some(p) = now_peer {
+                        // `udpin`: the lane sends where the vehicle last spoke from, as we do.
+                        self.lane.set_peer(p);
+                        peer = now_peer;
+                    }
                     let frames = match chunk {
                         Chunk::Datagram(n) => framer.decode_datagram(&buf[..n]),
                         Chunk::Stream(n) => {
@@ -213,6 +265,10 @@ impl VehicleLink {
                     publish_frame(&bus, "vehicle", Direction::Out, &frame.raw, &frame, clock.now());
                     Vec::new()
                 }
+                Some(m) = priority.recv() => {
+                    self.send_encoded(&bus, &mut vehicle, &m).await;
+                    Vec::new()
+                }
                 Some(req) = mailbox.recv() => {
                     let now = clock.now();
                     match req {
@@ -226,7 +282,13 @@ impl VehicleLink {
                 }
                 _ = tokio::time::sleep_until(deadline) => logic.tick(clock.now()),
                 _ = stats_tick.tick() => {
-                    publish_stats(&bus, "vehicle", framer.stats(), &stats);
+                    let c = self.lane.counters();
+                    let all = Counters {
+                        frames_out: stats.frames_out + c.frames_out.load(Ordering::Relaxed),
+                        bytes_out: stats.bytes_out + c.bytes_out.load(Ordering::Relaxed),
+                        send_errors: stats.send_errors + c.send_errors.load(Ordering::Relaxed),
+                    };
+                    publish_stats(&bus, "vehicle", framer.stats(), &all);
                     for r in &routes {
                         if r.dropped > 0 {
                             warn!(route = %r.cfg.name, dropped = r.dropped, "route queue full");
@@ -237,23 +299,7 @@ impl VehicleLink {
             };
             for o in outputs {
                 match o {
-                    Output::Send(msg) => {
-                        let bytes = encoder.encode(&msg, wall_us());
-                        if send_raw(&mut vehicle, &bytes, &mut stats).await {
-                            let now = clock.now();
-                            bus.publish_stamped(crate::bus::Stamped {
-                                stamp_ns: now,
-                                msg: MavlinkFrame {
-                                    link: "vehicle".into(),
-                                    direction: Direction::Out,
-                                    system_id: self.cfg.system_id,
-                                    component_id: self.cfg.component_id,
-                                    msg_id: parcelgcs_protocols::mav::message_id(&msg),
-                                    bytes: bytes.clone(),
-                                },
-                            });
-                        }
-                    }
+                    Output::Send(msg) => self.send_encoded(&bus, &mut vehicle, &msg).await,
                     Output::Publish(p) => publish(&bus, p),
                     Output::Reply(id, outcome) => {
                         if let Some(tx) = replies.remove(&id) {
@@ -263,6 +309,52 @@ impl VehicleLink {
                     }
                 }
             }
+        }
+    }
+}
+
+impl VehicleLink {
+    /// Encodes with the lane's encoder and sends from the loop: on UDP under the lane's lock
+    /// (waiting for the socket outside it when the buffer is full), on streams as the stream's
+    /// only writer. Publishes what went out.
+    async fn send_encoded(&self, bus: &Bus, vehicle: &mut Transport, msg: &MavMessage) {
+        loop {
+            match self.lane.udp_send(msg) {
+                Some((lane::UdpSend::Sent(bytes), bus, sys, comp)) => {
+                    lane::publish_sent(&bus, sys, comp, msg, bytes);
+                    return;
+                }
+                Some((lane::UdpSend::NoPeer, ..)) => return,
+                Some((lane::UdpSend::Failed(e), ..)) => {
+                    debug!(error = %e, "send failed");
+                    return;
+                }
+                Some((lane::UdpSend::WouldBlock, ..)) => {
+                    let Some((sock, _)) = vehicle.udp() else {
+                        return;
+                    };
+                    if sock.writable().await.is_err() {
+                        return;
+                    }
+                }
+                None => break,
+            }
+        }
+        let Some(bytes) = self.lane.encode(msg) else {
+            return;
+        };
+        let mut c = Counters::default();
+        let sent = send_raw(vehicle, &bytes, &mut c).await;
+        let counters = self.lane.counters();
+        counters
+            .frames_out
+            .fetch_add(c.frames_out, Ordering::Relaxed);
+        counters.bytes_out.fetch_add(c.bytes_out, Ordering::Relaxed);
+        counters
+            .send_errors
+            .fetch_add(c.send_errors, Ordering::Relaxed);
+        if sent {
+            lane::publish_sent(bus, self.cfg.system_id, self.cfg.component_id, msg, bytes);
         }
     }
 }
@@ -477,3 +569,6 @@ fn publish(bus: &Bus, p: Publish) {
 pub fn listens(addr: &MavAddress) -> bool {
     matches!(addr, MavAddress::UdpIn(_) | MavAddress::TcpIn(_))
 }
+
+#[cfg(test)]
+mod tests;

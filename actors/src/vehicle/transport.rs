@@ -4,6 +4,7 @@
 
 use std::io;
 use std::net::SocketAddr;
+use std::sync::Arc;
 
 use parcelgcs_config::MavAddress;
 use tokio::io::{AsyncReadExt, AsyncWriteExt};
@@ -15,7 +16,8 @@ use tokio_serial::SerialPortBuilderExt;
 pub enum Transport {
     /// `udpin`: reply to whoever sent last. `udpout`: always to the configured peer.
     Udp {
-        sock: UdpSocket,
+        /// Shared with the priority lane, which writes datagrams from its callers' tasks.
+        sock: Arc<UdpSocket>,
         peer: Option<SocketAddr>,
         learn_peer: bool,
     },
@@ -35,7 +37,7 @@ impl Transport {
     pub async fn open(addr: &MavAddress) -> io::Result<Self> {
         Ok(match addr {
             MavAddress::UdpIn(local) => Transport::Udp {
-                sock: UdpSocket::bind(local).await?,
+                sock: Arc::new(UdpSocket::bind(local).await?),
                 peer: None,
                 learn_peer: true,
             },
@@ -46,7 +48,7 @@ impl Transport {
                     (std::net::Ipv6Addr::UNSPECIFIED, 0).into()
                 };
                 Transport::Udp {
-                    sock: UdpSocket::bind(local).await?,
+                    sock: Arc::new(UdpSocket::bind(local).await?),
                     peer: Some(*remote),
                     learn_peer: false,
                 }
@@ -79,6 +81,22 @@ impl Transport {
             Transport::Udp { sock, .. } => sock.local_addr().ok(),
             Transport::Tcp(s) => s.local_addr().ok(),
             Transport::Serial(_) => None,
+        }
+    }
+
+    /// A UDP transport's socket and current peer (for the priority lane); `None` for streams.
+    pub fn udp(&self) -> Option<(Arc<UdpSocket>, Option<SocketAddr>)> {
+        match self {
+            Transport::Udp { sock, peer, .. } => Some((sock.clone(), *peer)),
+            _ => None,
+        }
+    }
+
+    /// The peer a UDP transport sends to now (learned from the last datagram on `udpin`).
+    pub fn udp_peer(&self) -> Option<SocketAddr> {
+        match self {
+            Transport::Udp { peer, .. } => *peer,
+            _ => None,
         }
     }
 
