@@ -1,5 +1,7 @@
-//! The parcel arguments that `plan`, `tune` and `db lookup` share: a Table 1 platform and/or the
-//! parcel's measurements, material, centre-of-gravity offset and module catalog.
+//! The parcel arguments that `plan`, `tune`, `db lookup` and `configure` share: a Table 1
+//! platform and/or the parcel's measurements, material, centre-of-gravity offset and module
+//! catalog. They resolve through the configurator's plain-data `ParcelSpec`, so the CLI and a
+//! request to the running daemon read a parcel the same way.
 
 use std::path::{Path, PathBuf};
 
