@@ -21,6 +21,7 @@ pub mod rerun_log;
 pub mod rtk;
 pub mod supervisor;
 pub mod vehicle;
+pub mod zenoh_bridge;
 
 pub use bus::{AnyMessage, Bus, BusCapacity, Stamped, Topic};
 pub use clock::{Clock, MonoNs};

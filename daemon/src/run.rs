@@ -45,10 +45,10 @@ async fn run_async(cfg: parcelgcs_config::Config, log_layer: BusLogLayer) -> any
     let vehicle = crate::wiring::spawn_vehicle(&mut sup, &cfg);
     crate::wiring::spawn_sources(&mut sup, &cfg, vehicle.as_ref());
     crate::wiring::spawn_control(&mut sup, &cfg, vehicle.as_ref(), backoff);
-    crate::wiring::spawn_zenoh(&mut sup, &cfg, vehicle.as_ref())?;
-    // Kept for the front ends that will ask it too (the Zenoh bridge's queryables).
-    let _configurator =
+    // Also asked by the Zenoh bridge's config/* queryables.
+    let configurator =
         crate::wiring::spawn_configurator(&mut sup, &cfg, vehicle.as_ref()).await?;
+    crate::wiring::spawn_zenoh(&mut sup, &cfg, vehicle.as_ref(), configurator.as_ref())?;
     info!(vehicle = %cfg.daemon.vehicle_name, "parcelgcs running");
 
     let mut sigint = signal(SignalKind::interrupt()).context("install SIGINT handler")?;

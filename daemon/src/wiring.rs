@@ -181,12 +181,14 @@ pub async fn spawn_configurator(
 
 /// The Zenoh bridge for remote operators, in the logger stage (it stops after the vehicle link,
 /// so operators see the shutdown); restarted with backoff while the router is unreachable. Its
-/// commands go through the vehicle link and a mission client on it. A Zenoh config file that
+/// commands go through the vehicle link and a mission client on it, its configuration requests
+/// through the configurator (when `[control]` runs one). A Zenoh config file that
 /// cannot be read refuses the start.
 pub fn spawn_zenoh(
     sup: &mut Supervisor,
     cfg: &Config,
     vehicle: Option<&VehicleHandle>,
+    configurator: Option<&parcelgcs_actors::configurator::ConfiguratorHandle>,
 ) -> anyhow::Result<()> {
     let Some(z) = &cfg.zenoh else {
         return Ok(());
@@ -206,7 +208,7 @@ pub fn spawn_zenoh(
         vehicle: vehicle.cloned(),
         mission,
         offboard: None,
-        configurator: None,
+        configurator: configurator.cloned(),
     };
     let bridge = std::sync::Arc::new(ZenohBridge::from_config(
         z,
