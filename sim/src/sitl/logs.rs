@@ -563,10 +563,12 @@ impl LogServer {
                         data: [0; CHUNK],
                     })];
                 }
-                self.transfer = Some(Transfer {
+                let end = m.ofs.saturating_add(m.count).min(size);
+                // A request for nothing (count 0) starts nothing.
+                self.transfer = (end > m.ofs).then_some(Transfer {
                     id: m.id,
                     next: m.ofs,
-                    end: m.ofs.saturating_add(m.count).min(size),
+                    end,
                 });
                 Vec::new()
             }
@@ -690,6 +692,14 @@ mod tests {
             ..Default::default()
         }));
         assert!(matches!(&r[..], [MavMessage::LOG_DATA(d)] if d.count == 0 && d.ofs == 200));
+        // A request for no bytes: nothing.
+        s.handle_all(&MavMessage::LOG_REQUEST_DATA(LOG_REQUEST_DATA_DATA {
+            ofs: 10,
+            count: 0,
+            id: 0,
+            ..Default::default()
+        }));
+        assert!(collect(&mut s).is_empty());
         // Unknown id: nothing.
         let r = s.handle_all(&MavMessage::LOG_REQUEST_DATA(LOG_REQUEST_DATA_DATA {
             ofs: 0,
