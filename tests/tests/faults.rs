@@ -26,8 +26,8 @@ use std::sync::{Arc, Mutex};
 use std::time::Duration;
 
 use parcelgcs_actors::bus::{
-    Direction, LinkEvent, MavlinkFrame, MocapDropout, MocapPose, OffboardEvent, OffboardSetpoint,
-    Stamped, Subscriber, SupervisorEvent, Topic, VehicleState,
+    Direction, LinkEvent, LinkStats, MavlinkFrame, MocapDropout, MocapPose, OffboardEvent,
+    OffboardSetpoint, Stamped, Subscriber, SupervisorEvent, Topic, VehicleState,
 };
 use parcelgcs_actors::experiment::{self, ExperimentError, ExperimentSettings, Outcome};
 use parcelgcs_actors::offboard::OffboardSettings;
@@ -49,8 +49,10 @@ const COMMAND_LONG_ID: u32 = 76;
 const SET_POSITION_TARGET_LOCAL_NED_ID: u32 = 84;
 
 /// The faults the rig can inject, shared with the scenario.
-#[derive(Clone, Default)]
+#[derive(Clone)]
 struct Faults {
+    /// Datagrams the relay sends to the vehicle link as if from the vehicle.
+    inject: tokio::sync::mpsc::UnboundedSender<Vec<u8>>,
     /// Motive streams the body as untracked.
     blind: Arc<AtomicBool>,
     /// The relay drops every datagram between the vehicle link and the vehicle.
@@ -99,7 +101,12 @@ fn set_mode_sent(framer: &mut Framer, f: &MavlinkFrame) -> Option<Px4Mode> {
 
 /// Relays datagrams between the vehicle link (whoever sends first) and the vehicle, dropping
 /// them while `cut` is set; records the COMMAND_LONGs delivered to the vehicle.
-async fn relay(front: UdpSocket, vehicle: SocketAddr, faults: Faults) {
+async fn relay(
+    front: UdpSocket,
+    vehicle: SocketAddr,
+    faults: Faults,
+    mut inject: tokio::sync::mpsc::UnboundedReceiver<Vec<u8>>,
+) {
     let back = UdpSocket::bind("127.0.0.1:0").await.unwrap();
     back.connect(vehicle).await.unwrap();
     let mut peer: Option<SocketAddr> = None;
@@ -108,6 +115,11 @@ async fn relay(front: UdpSocket, vehicle: SocketAddr, faults: Faults) {
     let (mut a, mut b) = (vec![0u8; 65536], vec![0u8; 65536]);
     loop {
         tokio::select! {
+            Some(d) = inject.recv() => {
+                if let Some(p) = peer {
+                    let _ = front.send_to(&d, p).await;
+                }
+            }
             r = front.recv_from(&mut a) => {
                 let Ok((n, from)) = r else { return };
                 peer = Some(from);
@@ -196,7 +208,14 @@ where
         .unwrap();
         let gains = experiment::database_gains(&plan).unwrap();
         let drone = plan.drone();
-        let faults = Faults::default();
+        let (inject, injected) = tokio::sync::mpsc::unbounded_channel();
+        let faults = Faults {
+            inject,
+            blind: Default::default(),
+            cut: Default::default(),
+            received_commands: Default::default(),
+            vehicle_heartbeat: Default::default(),
+        };
         let config = ArenaConfig::paper();
 
         // The vehicle, its truth shared with Motive after every pacer step.
@@ -257,7 +276,7 @@ where
         let motive_addr = mrx.await.unwrap();
         let front = UdpSocket::bind("127.0.0.1:0").await.unwrap();
         let front_addr = front.local_addr().unwrap();
-        let relay = tokio::spawn(relay(front, vehicle_addr, faults.clone()));
+        let relay = tokio::spawn(relay(front, vehicle_addr, faults.clone(), injected));
 
         let bus = Bus::new(Clock::new(), BusCapacity::default());
         let mut sup = Supervisor::new(bus.clone(), Backoff::default());
@@ -800,4 +819,142 @@ fn a_vehicle_link_cut_mid_flight_goes_down_and_up_on_the_bus_resynchronises_the_
             "{c:?} delivered twice"
         );
     }
+}
+
+/// Deterministic garbage: a linear congruential generator (Knuth's MMIX constants).
+struct Lcg(u64);
+
+impl Lcg {
+    fn next(&mut self) -> u8 {
+        self.0 = self
+            .0
+            .wrapping_mul(6_364_136_223_846_793_005)
+            .wrapping_add(1_442_695_040_888_963_407);
+        (self.0 >> 56) as u8
+    }
+}
+
+#[test]
+fn garbage_and_forged_frames_on_the_vehicle_link_mid_flight_are_counted_and_the_flight_flies_on() {
+    use parcelgcs_protocols::mav::Encoder;
+    use parcelgcs_protocols::mav::common::{
+        HEARTBEAT_DATA, MavAutopilot, MavModeFlag, MavState, MavType,
+    };
+    const NOISE: usize = 300;
+    const FORGED: usize = 100;
+    let (result, (stats_before, stats_after, gap, downs, noise_bytes, modes)) = fly_with(
+        Flight::short(10.0, OffboardAbort::Land),
+        |_, _| {},
+        |bus, faults| {
+            let mut setpoints = bus.subscribe::<OffboardSetpoint>();
+            let mut stats = bus.subscribe::<LinkStats>();
+            let mut links = bus.subscribe::<LinkEvent>();
+            let mut states = bus.subscribe::<VehicleState>();
+            async move {
+                let mut last_sp: Option<u64> = None;
+                let mut gap = 0u64;
+                let mut injected_at = None;
+                let mut before = None;
+                let mut latest = None;
+                let mut downs = 0;
+                let mut noise_bytes = 0usize;
+                let mut modes = Vec::new();
+                loop {
+                    tokio::select! {
+                        sp = next(&mut setpoints) => {
+                            if let Some(l) = last_sp {
+                                gap = gap.max(sp.stamp_ns - l);
+                            }
+                            last_sp = Some(sp.stamp_ns);
+                            if injected_at.is_none() && sp.msg.phase == "lissajous" && sp.msg.t_s >= 4.0 + 2.0 + 3.0 {
+                                before = latest.clone();
+                                injected_at = Some(sp.stamp_ns);
+                                let mut rng = Lcg(0x5eed);
+                                // Noise: random lengths up to a MAVLink 2 frame's 280 bytes, a
+                                // start byte (0xFD) now and then so the framer tries to parse.
+                                for _ in 0..NOISE {
+                                    let n = 1 + usize::from(rng.next()) % 280;
+                                    let mut d: Vec<u8> = (0..n).map(|_| rng.next()).collect();
+                                    if rng.next() < 128 {
+                                        d[0] = 0xFD;
+                                    }
+                                    noise_bytes += n;
+                                    faults.inject.send(d).unwrap();
+                                }
+                                // Forged: a HEARTBEAT from the vehicle's address claiming it is
+                                // disarmed in MANUAL, its CRC broken (last two bytes flipped).
+                                let mut enc = Encoder::new(1, 1, None);
+                                for _ in 0..FORGED {
+                                    let hb = MavMessage::HEARTBEAT(HEARTBEAT_DATA {
+                                        custom_mode: Px4Mode::Manual.custom_mode(),
+                                        mavtype: MavType::MAV_TYPE_QUADROTOR,
+                                        autopilot: MavAutopilot::MAV_AUTOPILOT_PX4,
+                                        base_mode: MavModeFlag::MAV_MODE_FLAG_CUSTOM_MODE_ENABLED,
+                                        system_status: MavState::MAV_STATE_STANDBY,
+                                        mavlink_version: 3,
+                                    });
+                                    let mut f = enc.encode(&hb, 0);
+                                    let n = f.len();
+                                    f[n - 1] ^= 0xFF;
+                                    f[n - 2] ^= 0xFF;
+                                    faults.inject.send(f).unwrap();
+                                }
+                            }
+                            if sp.msg.phase == "land" && sp.msg.t_s >= 4.0 + 2.0 + 10.0 + 2.0 + 3.9 {
+                                break;
+                            }
+                        }
+                        st = next(&mut stats) => {
+                            if st.msg.link == "vehicle" {
+                                latest = Some(st.msg);
+                            }
+                        }
+                        e = next(&mut links) => {
+                            if !e.msg.up {
+                                downs += 1;
+                            }
+                        }
+                        st = next(&mut states) => {
+                            if injected_at.is_some() && !modes.contains(&st.msg.mode) {
+                                modes.push(st.msg.mode);
+                            }
+                        }
+                    }
+                }
+                (
+                    before.unwrap(),
+                    latest.unwrap(),
+                    gap,
+                    downs,
+                    noise_bytes,
+                    modes,
+                )
+            }
+        },
+    );
+    let outcome = result.unwrap_or_else(|e| panic!("the flight ended early: {e}"));
+    assert_eq!(outcome.phases, ALL_PHASES, "the flight flew on to the end");
+    let bad_crc = stats_after.bad_crc - stats_before.bad_crc;
+    let garbage = stats_after.garbage_bytes - stats_before.garbage_bytes;
+    let unknown = stats_after.unknown_message - stats_before.unknown_message;
+    eprintln!(
+        "vehicle link: {NOISE} noise datagrams ({noise_bytes} bytes) and {FORGED} forged \
+         heartbeats: bad_crc +{bad_crc}, garbage_bytes +{garbage}, unknown_message +{unknown}; \
+         longest setpoint gap {:.1} ms; modes after {modes:?}",
+        s(gap) * 1e3
+    );
+    // Every forged frame refused by its CRC (noise can add a few lucky-looking frames more).
+    assert!(bad_crc >= FORGED as u64, "bad_crc +{bad_crc}");
+    assert!(garbage > 0, "the noise is counted as garbage");
+    // The noise's bytes counted as garbage at most once (the forged frames as bad CRC instead).
+    assert!(
+        garbage <= noise_bytes as u64,
+        "garbage +{garbage} of {noise_bytes}"
+    );
+    assert_eq!(downs, 0, "the link never went down");
+    assert!(
+        !modes.iter().any(|m| m == "MANUAL"),
+        "no forged heartbeat reached the state: {modes:?}"
+    );
+    assert!(gap <= 2 * 20_000_000, "setpoint gap {:.1} ms", s(gap) * 1e3);
 }
