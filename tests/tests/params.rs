@@ -3,7 +3,9 @@
 //! control-allocation geometry of a planned drone land and read back, a wrong-typed value is
 //! refused, an unknown name is reported unknown, a vanished vehicle times out — and against a
 //! third-party parameter server, MAVSDK's ParamServer from its wheel (tests/python/
-//! param_server.py), which must end up holding what we sent, INT32 values included.
+//! param_server.py), which must end up holding what we sent, INT32 values included, and a
+//! PX4-like server on pymavlink's codec (tests/python/param_server_pymavlink.py) that refuses an
+//! out-of-range value by echoing the old one and ignores a wrong type or an unknown name.
 
 use std::sync::Arc;
 use std::time::Duration;
@@ -195,6 +197,64 @@ async fn mavsdk_param_server_holds_what_was_uploaded_and_an_unknown_name_is_repo
         assert_eq!(got, want, "{name} in MAVSDK's store");
     }
     assert!(held["float"].get("NOT_A_PARAM").is_none());
+    peer.finish().await;
+    sup.shutdown(Duration::from_secs(2)).await;
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_pymavlink_px4_like_server_refuses_out_of_range_and_wrong_types_and_ignores_unknowns() {
+    let (sup, handle, bus) = start_link(MavAddress::UdpIn("127.0.0.1:0".parse().unwrap()));
+    let port = within(handle.local_addr()).await.unwrap().port();
+    let mut links = bus.subscribe::<LinkEvent>();
+    let mut peer = Peer::start("param_server_pymavlink.py", &[&port.to_string()]);
+    peer.wait_event("ready").await;
+    within(async { while !links.recv().await.unwrap().msg.up {} }).await;
+
+    let params = vec![
+        ("MC_ROLLRATE_P".to_string(), ParamValue::Real(0.0731)),
+        ("CA_ROTOR_COUNT".to_string(), ParamValue::Int(6)),
+        // Above the parameter's 0.01 maximum: the server keeps 0.003 and echoes it.
+        ("MC_ROLLRATE_D".to_string(), ParamValue::Real(0.02)),
+        // An INT32 parameter sent as REAL32: no answer to the set, the read shows the INT32.
+        ("CA_AIRFRAME".to_string(), ParamValue::Real(1.0)),
+        ("NOT_A_PARAM".to_string(), ParamValue::Int(1)),
+    ];
+    let report = within(upload_params(
+        &handle,
+        &bus,
+        Target::default(),
+        &params,
+        fast(),
+    ))
+    .await
+    .unwrap();
+    let status: Vec<ParamStatus> = report.params.iter().map(|p| p.status).collect();
+    assert_eq!(
+        status,
+        [
+            ParamStatus::Ok,
+            ParamStatus::Ok,
+            ParamStatus::Refused,
+            ParamStatus::Refused,
+            ParamStatus::Unknown
+        ],
+        "{report:#?}"
+    );
+    let d = &report.params[2];
+    assert_eq!(d.vehicle_value, Some(ParamValue::Real(0.003)), "{d:?}");
+    assert!(d.detail.contains("vehicle holds 0.003"), "{}", d.detail);
+    let a = &report.params[3];
+    assert_eq!(a.vehicle_value, Some(ParamValue::Int(0)), "{a:?}");
+
+    peer.say("dump").await;
+    let held = peer.wait_event("params").await;
+    assert_eq!(held["values"]["CA_ROTOR_COUNT"], 6, "{held}");
+    assert_eq!(
+        held["values"]["MC_ROLLRATE_P"].as_f64().unwrap() as f32,
+        0.0731
+    );
+    assert_eq!(held["values"]["MC_ROLLRATE_D"], 0.003);
+    assert_eq!(held["values"]["CA_AIRFRAME"], 0);
     peer.finish().await;
     sup.shutdown(Duration::from_secs(2)).await;
 }
