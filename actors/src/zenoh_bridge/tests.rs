@@ -331,3 +331,63 @@ async fn an_operator_plans_a_parcel_and_looks_its_gains_up_through_the_configura
     configurator.await.unwrap().unwrap();
     remote.close().await.unwrap();
 }
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn start_experiment_is_answered_with_the_offboard_actor_s_preflight_report_and_abort_reaches_it()
+ {
+    use crate::offboard::{OffboardActor, OffboardSettings};
+    use crate::vehicle::VehicleLink;
+    use parcelgcs_airframe::trajectory::Trajectory;
+    use parcelgcs_config::{MavAddress, OffboardConfig, VehicleConfig};
+
+    let bus = Bus::new(Clock::new(), BusCapacity::default());
+    let cancel = CancellationToken::new();
+    let ctx = |name| ActorCtx {
+        name,
+        bus: bus.clone(),
+        cancel: cancel.clone(),
+        restarts: 0,
+    };
+    // A vehicle link that is never run: no heartbeat ever comes, so the pre-flight check must
+    // refuse the flight (its "link" item fails) and nothing is commanded.
+    let (_link, vehicle) = VehicleLink::new(
+        VehicleConfig::new(MavAddress::UdpOut("127.0.0.1:9".parse().unwrap())),
+        Vec::new(),
+    );
+    let (settings, table2) = OffboardSettings::from_config(&OffboardConfig::default());
+    let (actor, offboard) =
+        OffboardActor::new(settings, Trajectory::new(table2).unwrap(), vehicle.clone());
+    let actor = tokio::spawn(actor.run(ctx("offboard")));
+    let port = free_port();
+    let bridge = ZenohBridge::new(
+        "unit3",
+        peer_config(Some(port), None),
+        CommandTargets {
+            vehicle: Some(vehicle),
+            offboard: Some(offboard),
+            ..CommandTargets::default()
+        },
+    );
+    let bridge_ctx = ctx("zenoh");
+    let run = tokio::spawn(async move { bridge.run(bridge_ctx).await.map_err(|e| e.to_string()) });
+    let remote = Remote::open(peer_config(None, Some(port))).await.unwrap();
+    remote.wait_alive("unit3", "daemon", WAIT).await.unwrap();
+
+    let started = remote
+        .command("unit3", "start_experiment", WAIT)
+        .await
+        .unwrap();
+    assert_eq!(started["result"], "denied", "{started}");
+    assert_eq!(started["preflight"]["passed"], false, "{started}");
+    let items = started["preflight"]["items"].as_array().unwrap();
+    let link = items.iter().find(|i| i["name"] == "link").unwrap();
+    assert_eq!(link["status"], "fail", "{started}");
+
+    let aborted = remote.command("unit3", "abort", WAIT).await.unwrap();
+    assert_eq!(aborted["result"], "requested", "{aborted}");
+
+    cancel.cancel();
+    run.await.unwrap().unwrap();
+    actor.await.unwrap().unwrap();
+    remote.close().await.unwrap();
+}
