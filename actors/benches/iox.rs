@@ -14,8 +14,19 @@
 //! `cargo bench -p parcelgcs-actors --bench iox` runs the full measurement; without `--bench` in
 //! the arguments (`cargo test --benches`) one quick pass checks that it works.
 //!
-//! Measured: see the numbers in the final report of the change that added it, and the table this
-//! prints (release, 2-core machine shared with other builds).
+//! Measured (release, 2-core machine shared with other engineers' builds, load average ~4.5):
+//!
+//! | path | rate | n | p50 | p99 | max | lost |
+//! | --- | --- | --- | --- | --- | --- | --- |
+//! | iceoryx2 | 60 Hz | 600 | 16 µs | 4.0 ms | 17 ms | 0 |
+//! | iceoryx2 | 1 kHz | 5000 | 9 µs | 4.0 ms | 5.8 ms | 0 |
+//! | daemon | 60 Hz | 600 | 90 µs | 3.9 ms | 4.1 ms | 0 |
+//! | daemon | 1 kHz | 5000 | 46 µs | 4.6 ms | 24 ms | 0 |
+//!
+//! The p50 is the path's cost (the daemon adds the bus hop, the queue to the publisher thread
+//! and that thread's wake-up to iceoryx2's own ~10 µs); the p99 and max are the polling reader
+//! and the publishing threads waiting for a core while others compile, i.e. the scheduler's
+//! 4 ms tick, not iceoryx2.
 
 #![allow(clippy::unwrap_used, clippy::expect_used, clippy::print_stdout)]
 
@@ -52,6 +63,7 @@ fn settings(prefix: &str) -> Iceoryx2Config {
 }
 
 fn main() {
+    set_log_level_from_env_or(iox::DEFAULT_LOG_LEVEL);
     let args: Vec<String> = std::env::args().collect();
     if args.get(1).map(String::as_str) == Some("--subscriber") {
         subscriber(&args[2], args[3].parse().unwrap());

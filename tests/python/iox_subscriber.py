@@ -55,7 +55,8 @@ def main(service, count, history, buffer, max_subscribers, max_publishers):
             "offsets": {name: getattr(PoseSample, name).offset for name, _ in PoseSample._fields_},
         }
     )
-    iox2.set_log_level_from_env_or(iox2.LogLevel.Warn)
+    # Errors only: at warning level iceoryx2 reports that no config file was loaded.
+    iox2.set_log_level_from_env_or(iox2.LogLevel.Error)
     node = iox2.NodeBuilder.new().create(iox2.ServiceType.Ipc)
     svc = (
         node.service_builder(iox2.ServiceName.new(service))

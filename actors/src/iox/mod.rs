@@ -24,7 +24,7 @@
 //! the bus. Counters are published as [`LoggerStats`] named [`NAME`] once a second.
 //!
 //! iceoryx2 logs to the console on its own: its level is set from `IOX2_LOG_LEVEL` (default
-//! [`DEFAULT_LOG_LEVEL`]) when the actor starts. Its state lives under `/tmp/iceoryx2` and
+//! [`DEFAULT_LOG_LEVEL`], errors only) when the actor starts. Its state lives under `/tmp/iceoryx2` and
 //! `/dev/shm/iox2_*`, owned by the user that created it; a daemon that was killed leaves its
 //! node there, which iceoryx2 cleans up when the next node starts.
 //!
@@ -58,8 +58,9 @@ pub const MAX_PUBLISHERS: usize = 2;
 /// so 1024 covers a stall of the thread far longer than any burst of the bus (mocap at 240 Hz,
 /// heartbeats at 1 Hz, one battery report per module and second).
 pub const QUEUE_DEPTH: usize = 1024;
-/// iceoryx2's own console messages: warnings and worse.
-pub const DEFAULT_LOG_LEVEL: LogLevel = LogLevel::Warn;
+/// iceoryx2's own console messages: errors only. At warning level it prints "no config file was
+/// loaded" on every start (the daemon uses iceoryx2's defaults on purpose).
+pub const DEFAULT_LOG_LEVEL: LogLevel = LogLevel::Error;
 /// How often the counters are published.
 pub const STATS_PERIOD: Duration = Duration::from_secs(1);
 

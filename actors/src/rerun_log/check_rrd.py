@@ -41,29 +41,37 @@ def plain(column):
 
 
 def main(path):
-    entities = defaultdict(lambda: defaultdict(list))
+    # Per entity: whether its chunks are static, and one dict per row (timelines and components).
+    statics = defaultdict(set)
+    rows = defaultdict(list)
     reader = RrdReader(path)
     out = {"recordings": len(reader.recordings())}
     for chunk in reader.stream():
         batch = chunk.to_record_batch()
-        entity = entities[chunk.entity_path]
-        entity["static"] = [chunk.is_static]
         names = batch.schema.names
-        rows = batch.num_rows
-        entity["rows"].append(rows)
+        statics[chunk.entity_path].add(chunk.is_static)
+        columns = {}
         for timeline in TIMELINES:
             if timeline in names:
-                entity[timeline].extend(plain(batch.column(timeline)))
-            elif not chunk.is_static:
-                # A chunk holds rows of one set of timelines: rows off this one are None, so the
-                # lists stay aligned row by row with the other timelines.
-                entity[timeline].extend([None] * rows)
+                columns[timeline] = plain(batch.column(timeline))
         for name, key in COMPONENTS.items():
             if name in names:
-                entity[key].extend(plain(batch.column(name)))
-    out["entities"] = {
-        path: {k: (sum(v) if k == "rows" else v) for k, v in e.items()} for path, e in entities.items()
-    }
+                columns[key] = plain(batch.column(name))
+        for r in range(batch.num_rows):
+            row = {timeline: None for timeline in TIMELINES} if not chunk.is_static else {}
+            row.update({key: values[r] for key, values in columns.items()})
+            rows[chunk.entity_path].append(row)
+    entities = {}
+    for entity, entity_rows in rows.items():
+        # Chunks are flushed in no fixed order (the batcher splits rows by timeline set and
+        # flushes on its own clock): rows go in capture-time order, ties in file order.
+        entity_rows.sort(key=lambda row: (row.get("capture_time") is None, row.get("capture_time") or 0))
+        e = {"rows": len(entity_rows), "static": sorted(statics[entity])}
+        keys = [k for k in list(TIMELINES) + list(COMPONENTS.values()) if any(k in row for row in entity_rows)]
+        for key in keys:
+            e[key] = [row.get(key) for row in entity_rows]
+        entities[entity] = e
+    out["entities"] = entities
     print(json.dumps(out))
 
 

@@ -38,6 +38,24 @@ fn read_back(path: &Path) -> Value {
     serde_json::from_slice(&out.stdout).expect("check_rrd.py prints json")
 }
 
+const POSITIONS_DF: &str = include_str!("positions_df.py");
+
+/// `/world/position` and `/world/vehicle` as rerun-sdk's dataframe API reads them.
+fn positions_df(path: &Path) -> Value {
+    let out = Command::new(venv_bin("python"))
+        .arg("-c")
+        .arg(POSITIONS_DF)
+        .arg(path)
+        .output()
+        .expect("the venv's python runs");
+    assert!(
+        out.status.success(),
+        "positions_df.py failed: {}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    serde_json::from_slice(&out.stdout).expect("positions_df.py prints json")
+}
+
 /// `rerun rrd verify`'s combined output. It exits 0 on garbage too ("0 files verified"), so
 /// the tests read its words.
 fn verify(path: &Path) -> (bool, String) {
@@ -214,6 +232,16 @@ async fn a_run_leaves_an_rrd_that_rerun_verifies_and_reads_back_in_rerun_sdk() {
     );
 
     assert_eq!(e["/world/position"]["rows"], 50);
+    // The same positions through rerun-sdk's dataframe API (a DataFusion query).
+    let df = positions_df(&files[0]);
+    let want: Vec<Value> = (0..50)
+        .map(|i| serde_json::json!([i as f64, 2.0 * i as f64, -1.5]))
+        .collect();
+    assert_eq!(df["/world/position"]["values"], serde_json::json!(want));
+    assert_eq!(
+        df["/world/position"]["capture_time"],
+        serde_json::json!(stamps)
+    );
     assert_eq!(
         e["/world"]["view_coordinates"].as_array().map(Vec::len),
         Some(1),
@@ -697,7 +725,13 @@ async fn replaying_the_mcap_log_of_a_flight_gives_the_live_recordings_positions_
         ok && text.contains("1 file verified without error"),
         "{text}"
     );
-    let live = read_back(&rrd_files(&live_dir)[0]);
+    let live_rrd = rrd_files(&live_dir)[0].clone();
+    assert_eq!(
+        positions_df(&replayed),
+        positions_df(&live_rrd),
+        "the dataframe API reads the same positions from both"
+    );
+    let live = read_back(&live_rrd);
     let again = read_back(&replayed);
     for path in [
         "/world/vehicle",
