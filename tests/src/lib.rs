@@ -6,6 +6,8 @@
 //! turns a hang into a failure; nothing sleeps to "give it time".
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
+pub mod perf;
+
 use std::path::{Path, PathBuf};
 use std::process::Stdio;
 use std::time::Duration;
