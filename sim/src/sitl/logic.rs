@@ -913,6 +913,19 @@ impl SitlVehicle {
             self.logs.record(&self.sim, out.get(mark..).unwrap_or_default());
             self.logs.poll(&mut out);
         }
+        // TIMESYNC requests last, stamped with the time the step ends: the runner sends a step's
+        // messages when the step is done, and PX4 stamps ts1 as it sends. A stamp from inside a
+        // long catch-up step would make the round trip look that long, and the filter drop it.
+        let now = self.now_us();
+        if self.peer_seen && self.timesync_req.due(now) {
+            let (tc1, ts1) = TimesyncEstimator::request(now * 1000);
+            out.push(MavMessage::TIMESYNC(TIMESYNC_DATA {
+                tc1,
+                ts1,
+                target_system: 0,
+                target_component: 0,
+            }));
+        }
         out
     }
 
@@ -934,15 +947,6 @@ impl SitlVehicle {
         if self.position.due(now) {
             out.extend(self.position_msgs());
             out.push(self.global_position_msg());
-        }
-        if self.peer_seen && self.timesync_req.due(now) {
-            let (tc1, ts1) = TimesyncEstimator::request(now * 1000);
-            out.push(MavMessage::TIMESYNC(TIMESYNC_DATA {
-                tc1,
-                ts1,
-                target_system: 0,
-                target_component: 0,
-            }));
         }
         if self.mission_current.due(now) && !self.mission_raw.is_empty() {
             out.push(MavMessage::MISSION_CURRENT(MISSION_CURRENT_DATA {
