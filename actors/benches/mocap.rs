@@ -13,16 +13,32 @@
 //! cost of two wake-ups and two UDP hops, and the daemon is reported as a ratio to it.
 //! CPU and RSS of this process are sampled over the 60 Hz daemon phase.
 //!
-//! `cargo bench -p parcelgcs-actors --bench mocap` runs the full measurement (20 s per phase);
-//! without `--bench` in the arguments (`cargo test --benches`) one quick pass checks it works.
+//! Each scenario runs three variants: the floor relay, the daemon as it runs (ODOMETRY through the
+//! vehicle link's priority lane, written to the vehicle socket from the mocap task), and the
+//! daemon with the lane forced to queue for the link's loop (`set_direct_lane(false)`: the task
+//! hop the lane removes, kept to compare against). The variants run in interleaved rounds and
+//! each variant's samples are pooled, so all three see the same mix of the machine's load.
 //!
-//! Measured (release, 2-core machine shared with other builds, load average ~7.5):
-//! 60 Hz × 1: floor p50 110 µs / p99 2017 µs, daemon p50 158 µs / p99 326 µs (1.44× / 0.16×);
-//! 1 kHz × 32: floor p50 59 µs / p99 3980 µs, daemon p50 70 µs / p99 227 µs (1.19× / 0.06×);
-//! nothing lost; at 60 Hz the daemon process used 0.9 % of one core, RSS 22.5 MB. Under such
-//! load the p99 and max of both are scheduling noise (the floor ran while others compiled), so
-//! the p99 ratios say little; the p50 ratio is the daemon's second task hop (mocap actor →
-//! vehicle link mailbox), which the floor relay does not have.
+//! `cargo bench -p parcelgcs-actors --bench mocap -- --bench` runs the full measurement (4 rounds
+//! of 5 s per variant); without `--bench` in the arguments (`cargo test --benches`) one quick
+//! pass checks it works.
+//!
+//! Measured (release, 2-core machine shared with other builds, load average ~3.5):
+//!
+//! | scenario | variant | p50 µs | p99 µs | max µs | p50 × | p99 × | lost |
+//! |---|---|---|---|---|---|---|---|
+//! | 60 Hz × 1 | floor relay | 79.2 | 631.1 | 23238.9 | 1.00 | 1.00 | 0 |
+//! | 60 Hz × 1 | daemon (direct lane) | 88.1 | 675.5 | 1623.7 | 1.11 | 1.07 | 0 |
+//! | 60 Hz × 1 | daemon, queued lane | 126.3 | 956.5 | 3492.6 | 1.60 | 1.52 | 0 |
+//! | 1 kHz × 32 | floor relay | 38.0 | 398.3 | 7632.2 | 1.00 | 1.00 | 0 |
+//! | 1 kHz × 32 | daemon (direct lane) | 47.2 | 431.7 | 6431.3 | 1.24 | 1.08 | 0 |
+//! | 1 kHz × 32 | daemon, queued lane | 65.5 | 583.3 | 5415.5 | 1.73 | 1.46 | 0 |
+//!
+//! At 60 Hz the daemon process used 0.76 % of one core, RSS 22.3 MB. The direct write wins: the
+//! queued lane has the same task hop as the mailbox path before the lane existed (whose binary,
+//! run in the same session, gave 1.73× at 60 Hz p50). Max values are scheduling noise of the
+//! shared machine; before the rounds were interleaved, single 20 s runs of the direct lane gave
+//! 1.10× to 1.40× at 60 Hz p50, so one run's ratio is not to be read to the second decimal.
 
 #![allow(clippy::unwrap_used, clippy::expect_used, clippy::print_stdout)]
 
@@ -60,38 +76,52 @@ fn main() {
         return;
     }
     let full = args.iter().any(|a| a == "--bench");
-    let secs = if full { 20.0 } else { 0.5 };
+    // Per variant and scenario: `rounds` rounds of `secs`, interleaved (floor, daemon, queued lane,
+    // floor, ...) so that all three see the same mix of the machine's changing load; the
+    // samples of a variant's rounds are pooled before the percentiles are taken.
+    let (secs, rounds) = if full { (5.0, 4) } else { (0.5, 1) };
     let rt = tokio::runtime::Builder::new_multi_thread()
         .worker_threads(2)
         .enable_all()
         .build()
         .unwrap();
     println!(
-        "mocap: NatNet datagram in → ODOMETRY datagram out, probe process playing Motive ({} s per phase)",
-        secs
+        "mocap: NatNet datagram in → ODOMETRY datagram out, probe process playing Motive \
+         ({rounds} interleaved rounds of {secs} s per variant)"
     );
     println!(
-        "{:<22} {:>10} {:>10} {:>10} {:>7} {:>8} {:>8}",
+        "{:<36} {:>10} {:>10} {:>10} {:>7} {:>8} {:>8}",
         "scenario", "p50 µs", "p99 µs", "max µs", "lost", "p50 ×", "p99 ×"
     );
     for (rate, bodies) in [(60.0, 1usize), (1000.0, 32)] {
         let frames = ((rate * secs) as usize).max(20);
-        let floor = rt.block_on(run_floor(rate, bodies, frames));
-        let cpu0 = cpu_ticks();
-        let t0 = Instant::now();
-        let daemon = rt.block_on(run_daemon(rate, bodies, frames));
-        let cpu_s = (cpu_ticks() - cpu0) as f64 / clock_ticks_per_s();
-        let wall = t0.elapsed().as_secs_f64();
+        let (mut floor, mut direct, mut queued) =
+            (Samples::default(), Samples::default(), Samples::default());
+        let (mut cpu_s, mut wall) = (0.0, 0.0);
+        for _ in 0..rounds {
+            floor.add(rt.block_on(run_floor(rate, bodies, frames)));
+            let cpu0 = cpu_ticks();
+            let t0 = Instant::now();
+            direct.add(rt.block_on(run_daemon(rate, bodies, frames, true)));
+            cpu_s += (cpu_ticks() - cpu0) as f64 / clock_ticks_per_s();
+            wall += t0.elapsed().as_secs_f64();
+            queued.add(rt.block_on(run_daemon(rate, bodies, frames, false)));
+        }
+        let (floor, direct, queued) = (floor.latency(), direct.latency(), queued.latency());
         let name = format!("{rate} Hz × {bodies}");
-        for (label, r) in [("floor relay", &floor), ("daemon", &daemon)] {
+        for (label, r) in [
+            ("floor relay", &floor),
+            ("daemon", &direct),
+            ("daemon queued lane", &queued),
+        ] {
             let ratio = |a: f64, b: f64| if b > 0.0 { a / b } else { f64::NAN };
-            let (x50, x99) = if label == "daemon" {
-                (ratio(r.p50, floor.p50), ratio(r.p99, floor.p99))
-            } else {
+            let (x50, x99) = if label == "floor relay" {
                 (1.0, 1.0)
+            } else {
+                (ratio(r.p50, floor.p50), ratio(r.p99, floor.p99))
             };
             println!(
-                "{:<22} {:>10.1} {:>10.1} {:>10.1} {:>7} {:>8.2} {:>8.2}",
+                "{:<36} {:>10.1} {:>10.1} {:>10.1} {:>7} {:>8.2} {:>8.2}",
                 format!("{name} {label}"),
                 r.p50,
                 r.p99,
@@ -113,13 +143,44 @@ fn main() {
     }
 }
 
-/// What the probe measured.
+/// Percentiles of a variant's pooled samples.
 #[derive(Debug, Clone, Copy, Default)]
 struct Latency {
     p50: f64,
     p99: f64,
     max: f64,
     lost: u64,
+}
+
+/// What the probe measured in one round: each frame's latency in µs and the frames lost.
+#[derive(Debug, Clone, Default)]
+struct Samples {
+    us: Vec<f64>,
+    lost: u64,
+}
+
+impl Samples {
+    fn add(&mut self, other: Samples) {
+        self.us.extend(other.us);
+        self.lost += other.lost;
+    }
+
+    fn latency(mut self) -> Latency {
+        self.us.sort_by(f64::total_cmp);
+        let pct = |p: f64| {
+            if self.us.is_empty() {
+                f64::NAN
+            } else {
+                self.us[((self.us.len() - 1) as f64 * p).round() as usize]
+            }
+        };
+        Latency {
+            p50: pct(0.5),
+            p99: pct(0.99),
+            max: pct(1.0),
+            lost: self.lost,
+        }
+    }
 }
 
 struct Probe {
@@ -153,23 +214,26 @@ fn start_probe(rate: f64, bodies: usize, frames: usize) -> Probe {
     }
 }
 
-fn finish_probe(mut p: Probe) -> Latency {
+fn finish_probe(mut p: Probe) -> Samples {
     let mut line = String::new();
     BufReader::new(p.child.stdout.as_mut().unwrap())
         .read_line(&mut line)
         .unwrap();
     p.child.wait().unwrap();
     let v: serde_json::Value = serde_json::from_str(&line).unwrap();
-    Latency {
-        p50: v["p50_us"].as_f64().unwrap(),
-        p99: v["p99_us"].as_f64().unwrap(),
-        max: v["max_us"].as_f64().unwrap(),
+    Samples {
+        us: v["us"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|x| x.as_f64().unwrap())
+            .collect(),
         lost: v["lost"].as_u64().unwrap(),
     }
 }
 
 /// The floor: one socket, one task; copies the first body's x into an ODOMETRY and sends it.
-async fn run_floor(rate: f64, bodies: usize, frames: usize) -> Latency {
+async fn run_floor(rate: f64, bodies: usize, frames: usize) -> Samples {
     let probe = start_probe(rate, bodies, frames);
     let sock = UdpSocket::bind("127.0.0.1:0").await.unwrap();
     let mut hello = Vec::new();
@@ -205,7 +269,9 @@ async fn run_floor(rate: f64, bodies: usize, frames: usize) -> Latency {
 }
 
 /// The daemon's path: mocap actor → vehicle link, under the supervisor, loggers' firehose on.
-async fn run_daemon(rate: f64, bodies: usize, frames: usize) -> Latency {
+/// `direct`: the priority lane writes ODOMETRY from the mocap task (the daemon's setting);
+/// otherwise it queues it for the link's loop (the task hop the lane removes, kept to compare).
+async fn run_daemon(rate: f64, bodies: usize, frames: usize, direct: bool) -> Samples {
     let probe = start_probe(rate, bodies, frames);
     let bus = Bus::new(Clock::new(), BusCapacity::default());
     // A logger's subscription: the firehose is fed, as in the daemon.
@@ -216,6 +282,7 @@ async fn run_daemon(rate: f64, bodies: usize, frames: usize) -> Latency {
         VehicleConfig::new(MavAddress::UdpOut(probe.mav)),
         Vec::new(),
     );
+    link.set_direct_lane(direct);
     let link = Arc::new(link);
     sup.spawn("vehicle", Stage::Link, Restart::Backoff, true, move |ctx| {
         let link = link.clone();
@@ -416,20 +483,7 @@ fn probe(rate: f64, bodies: usize, frames: usize) {
                 _ => {}
             }
         }
-        lat.sort_by(f64::total_cmp);
-        let pct = |p: f64| {
-            if lat.is_empty() {
-                f64::NAN
-            } else {
-                lat[((lat.len() - 1) as f64 * p).round() as usize]
-            }
-        };
-        println!(
-            "{}",
-            serde_json::json!({
-                "p50_us": pct(0.5), "p99_us": pct(0.99), "max_us": pct(1.0), "lost": lost,
-            })
-        );
+        println!("{}", serde_json::json!({ "us": lat, "lost": lost }));
     });
 }
 

@@ -4,16 +4,18 @@
 //!
 //! The SITL vehicle is driven here by a small loop over its sans-IO logic (the same
 //! `handle`/`advance` calls as `sim::sitl::serve`) so that the test can read its truth and
-//! estimate and hand the truth to the emulator. Also: the emulator's frames parse in OptiTrack's
-//! `natnetsdk` and in the PyPI `natnet` package.
+//! estimate and hand the truth to the emulator. Also: Motive's multicast mode (the emulator
+//! streaming to a group on the loopback interface, the actor joining it on 127.0.0.1), with the
+//! SITL's EKF2 parameters checked; and the emulator's frames parse in OptiTrack's `natnetsdk` and
+//! in the PyPI `natnet` package.
 
-use std::net::SocketAddr;
+use std::net::{Ipv4Addr, SocketAddr, SocketAddrV4};
 use std::process::{Command, Stdio};
 use std::sync::{Arc, Mutex};
 use std::time::Duration;
 
 use nalgebra::{UnitQuaternion, Vector3};
-use parcelgcs_actors::bus::{MocapDropout, MocapPose, TimesyncEstimate};
+use parcelgcs_actors::bus::{MocapDropout, MocapPose, MocapStatus, TimesyncEstimate};
 use parcelgcs_actors::mocap::MocapActor;
 use parcelgcs_actors::supervisor::{Backoff, Restart, Stage, Supervisor};
 use parcelgcs_actors::vehicle::VehicleLink;
@@ -35,11 +37,13 @@ async fn within<T>(f: impl std::future::Future<Output = T>) -> T {
         .expect("event did not come in time")
 }
 
-/// The SITL vehicle on a UDP socket, paced in real time; its truth goes to `truth`.
+/// The SITL vehicle on a UDP socket, paced in real time; its truth goes to `truth`, the number
+/// of ODOMETRY messages it has been sent to `odometry`.
 async fn run_sitl(
     vehicle: Arc<Mutex<SitlVehicle>>,
     socket: UdpSocket,
     truth: watch::Sender<Truth>,
+    odometry: watch::Sender<u64>,
     cancel: CancellationToken,
 ) {
     let (sys, comp) = {
@@ -65,6 +69,9 @@ async fn run_sitl(
                     let mut v = vehicle.lock().unwrap();
                     for frame in framer.decode_datagram(&buf[..n]).into_iter().flatten() {
                         if let Some(msg) = frame.message.as_ref() {
+                            if matches!(msg, parcelgcs_protocols::mav::common::MavMessage::ODOMETRY(_)) {
+                                odometry.send_modify(|n| *n += 1);
+                            }
                             replies.extend(v.handle(frame.system_id, frame.component_id, msg));
                         }
                     }
@@ -119,10 +126,12 @@ async fn fly(stamping: Stamping) -> Flight {
     let sitl_socket = UdpSocket::bind("127.0.0.1:0").await.unwrap();
     let sitl_addr = sitl_socket.local_addr().unwrap();
     let (truth_tx, truth_rx) = watch::channel(first_truth);
+    let (odometry_tx, _odometry) = watch::channel(0u64);
     tokio::spawn(run_sitl(
         vehicle.clone(),
         sitl_socket,
         truth_tx,
+        odometry_tx,
         cancel.clone(),
     ));
 
@@ -346,6 +355,138 @@ async fn a_dropout_is_announced_within_three_frame_periods_of_the_last_valid_pos
     );
     let last_valid = lost.msg.last_valid_ns.unwrap();
     assert!(lost.stamp_ns - last_valid <= (3.0 * period_ms * 1e6) as u64);
+    cancel.cancel();
+    let _ = sup.shutdown(Duration::from_secs(2)).await;
+}
+
+/// Motive's default mode end to end: the emulator streams to the multicast group on loopback
+/// (TTL 0), the mocap actor in multicast mode joins it on 127.0.0.1, and its ODOMETRY reaches the
+/// SITL vehicle through the vehicle link's priority lane. The SITL holds PX4's defaults, so
+/// EKF2_HGT_REF is 1 (GNSS height): the actor reads it and warns that it contradicts vision
+/// height, and says nothing about EKF2_EV_DELAY (0) and EKF2_EV_CTRL (15), which are right.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn in_multicast_mode_poses_come_from_the_emulators_group_and_ekf2_hgt_ref_is_reported() {
+    let cancel = CancellationToken::new();
+    let drone = parcelgcs_sim::fixtures::box8();
+    let vehicle = SitlVehicle::new(
+        &drone,
+        SitlConfig {
+            vision: VisionSource::External,
+            ..SitlConfig::default()
+        },
+    )
+    .unwrap();
+    let first_truth = vehicle.sim().truth();
+    let vehicle = Arc::new(Mutex::new(vehicle));
+    let sitl_socket = UdpSocket::bind("127.0.0.1:0").await.unwrap();
+    let sitl_addr = sitl_socket.local_addr().unwrap();
+    let (truth_tx, truth_rx) = watch::channel(first_truth);
+    let (odometry_tx, mut odometry) = watch::channel(0u64);
+    tokio::spawn(run_sitl(
+        vehicle.clone(),
+        sitl_socket,
+        truth_tx,
+        odometry_tx,
+        cancel.clone(),
+    ));
+
+    // Motive's command port is known before anything starts; its data port is the one the
+    // actor binds (port 0 here), so the emulator starts once the actor is up.
+    let motive_socket = UdpSocket::bind("127.0.0.1:0").await.unwrap();
+    let motive = motive_socket.local_addr().unwrap();
+    let bus = Bus::new(Clock::new(), BusCapacity::default());
+    let mut poses = bus.subscribe::<MocapPose>();
+    let mut status = bus.subscribe::<MocapStatus>();
+    let mut sup = Supervisor::new(bus.clone(), Backoff::default());
+    let (link, handle) = VehicleLink::new(
+        VehicleConfig::new(MavAddress::UdpOut(sitl_addr)),
+        Vec::new(),
+    );
+    let link = Arc::new(link);
+    sup.spawn("vehicle", Stage::Link, Restart::Backoff, true, move |ctx| {
+        let link = link.clone();
+        async move { link.run(ctx).await }
+    });
+    let group = Ipv4Addr::new(239, 255, 42, 99);
+    let (actor, mocap) = MocapActor::new(
+        MocapConfig {
+            rigid_body: "parcel".into(),
+            server: "127.0.0.1".into(),
+            command_port: motive.port(),
+            mode: MocapMode::Multicast,
+            multicast_group: group.to_string(),
+            local_address: "127.0.0.1".into(),
+            data_port: 0,
+            set_ekf2_params: false,
+            ..MocapConfig::default()
+        },
+        Some(handle),
+        1,
+        1,
+    );
+    let actor = Arc::new(actor);
+    sup.spawn(
+        "mocap",
+        Stage::Source,
+        Restart::Backoff,
+        false,
+        move |ctx| {
+            let actor = actor.clone();
+            async move { actor.run(ctx).await }
+        },
+    );
+    let data_port = within(mocap.addrs()).await.unwrap().data.unwrap().port();
+    let emu_cancel = cancel.clone();
+    tokio::spawn(emulator::serve_on(
+        motive_socket,
+        EmulatorConfig {
+            latency: Duration::from_millis(5),
+            multicast: Some(SocketAddrV4::new(group, data_port)),
+            ..EmulatorConfig::default()
+        },
+        move |_| vec![emulator::body_from_truth(1, &truth_rx.borrow())],
+        |_| {},
+        async move { emu_cancel.cancelled().await },
+    ));
+
+    let truth = vehicle.lock().unwrap().sim().truth().position_ned_m;
+    for _ in 0..10 {
+        let p = within(poses.recv()).await.unwrap().msg;
+        let d = (Vector3::from(p.position_ned_m) - truth).norm();
+        assert!(
+            d < 0.01,
+            "the pose is the SITL's truth within the noise: {d} m off"
+        );
+        // 5 ms exposure to transmit plus the 0.5 ms transit estimate at least; the emulator
+        // stamps its real transmit time, so a late timer wake-up on a loaded machine adds to it.
+        let ms = p.latency_ns as f64 * 1e-6;
+        assert!(
+            (5.4..30.0).contains(&ms),
+            "5 ms exposure to transmit plus the transit estimate: {} ns",
+            p.latency_ns
+        );
+    }
+    within(odometry.wait_for(|n| *n >= 10))
+        .await
+        .expect("ODOMETRY reaches the SITL");
+    let warnings = within(async {
+        loop {
+            let s = status.recv().await.unwrap().msg;
+            if !s.warnings.is_empty() {
+                return s.warnings;
+            }
+        }
+    })
+    .await;
+    assert_eq!(
+        warnings.len(),
+        1,
+        "only EKF2_HGT_REF is wrong: {warnings:?}"
+    );
+    assert!(
+        warnings[0].starts_with("EKF2_HGT_REF is 1, not 3 (vision)"),
+        "{warnings:?}"
+    );
     cancel.cancel();
     let _ = sup.shutdown(Duration::from_secs(2)).await;
 }
