@@ -10,5 +10,6 @@ mod mocap;
 mod offboard;
 mod params;
 mod outdoor;
+mod replay;
 mod rtk;
 mod zenoh;
