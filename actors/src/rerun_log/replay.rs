@@ -22,7 +22,7 @@ use crate::mcap_log::WriterCounters;
 /// Why a replay failed.
 #[derive(Debug, thiserror::Error)]
 pub enum ReplayError {
-    #[error("cannot read {path}: {source}")]
+    #[error("cannot read {path}")]
     Read {
         path: PathBuf,
         #[source]
@@ -107,6 +107,13 @@ pub fn replay_bytes(
 
 /// Replays `files` (one run's MCAP files, in order) into a new recording.
 pub fn replay_files(files: &[PathBuf], opts: &ReplayOptions) -> Result<ReplayCounts, ReplayError> {
+    // Every file must be there before a recording is started for them.
+    for path in files {
+        std::fs::metadata(path).map_err(|source| ReplayError::Read {
+            path: path.clone(),
+            source,
+        })?;
+    }
     let counters = Arc::new(WriterCounters::default());
     let sink_opts = SinkOptions {
         rrd: opts.rrd.as_deref(),
