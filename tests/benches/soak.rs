@@ -9,13 +9,15 @@
 //! set (`VmRSS` of `/proc/self/status`: vehicle, emulator and daemon side together), the mocap
 //! poses and setpoints published, the ODOMETRY and SET_POSITION_TARGET_LOCAL_NED frames the link
 //! sent, the logger's written/dropped counters and bytes, and the lag counters of the bench's
-//! own bus subscriptions. Judged at the end:
+//! own bus subscriptions. The MCAP logger runs on a second runtime on the wall clock (its writer
+//! is a long `spawn_blocking` task, which keeps tokio from auto-advancing a paused clock); the
+//! bus stamps its messages in simulated time all the same. Judged at the end:
 //! - RSS flat: growth after the warm-up (the first 10 % of the flight) ≤ 1 MiB;
 //! - no drops on the control path: every setpoint published went out as a frame, every pose as
 //!   ODOMETRY, the logger dropped nothing, and no bench subscription lagged;
-//! - log volume as expected: the logger's bytes per sample period after the warm-up stay within
-//!   ±10 % of their mean (a steady flight writes at a steady rate), and the files on disk hold
-//!   what the logger reported.
+//! - log volume as expected: the logger's bytes per simulated second in the two halves of the
+//!   flight after the warm-up within ±10 % of their mean (a steady flight writes at a steady
+//!   rate), and the files on disk hold what the logger reported.
 //!
 //!     cargo bench -p parcelgcs-tests --bench soak -- --bench
 //!
@@ -33,7 +35,7 @@ use parcelgcs_actors::bus::{
 };
 use parcelgcs_actors::mcap_log;
 use parcelgcs_actors::offboard::{OffboardActor, OffboardSettings};
-use parcelgcs_actors::supervisor::{Backoff, Restart, Stage, Supervisor};
+use parcelgcs_actors::supervisor::{ActorCtx, Backoff, Restart, Stage, Supervisor};
 use parcelgcs_actors::vehicle::VehicleLink;
 use parcelgcs_actors::{Bus, BusCapacity, Clock};
 use parcelgcs_airframe::trajectory::Trajectory;
@@ -84,6 +86,12 @@ fn main() {
     let logs = tempfile::tempdir().unwrap();
     let dir = logs.path().to_path_buf();
 
+    let log_rt = tokio::runtime::Builder::new_multi_thread()
+        .worker_threads(1)
+        .enable_all()
+        .build()
+        .unwrap();
+    let log_rt_handle = log_rt.handle().clone();
     let rt = tokio::runtime::Builder::new_current_thread()
         .enable_all()
         .start_paused(true)
@@ -91,6 +99,7 @@ fn main() {
         .unwrap();
     let wall = Instant::now();
     let rows = rt.block_on(async move {
+        let log_rt = log_rt_handle;
         let catalog = Catalog::default_catalog().unwrap();
         let plan = plan(&Platform::A.parcel(), &catalog, &PlanSettings::default()).unwrap();
         let drone = plan.drone();
@@ -125,9 +134,17 @@ fn main() {
             dir: dir.clone(),
             ..McapConfig::default()
         };
-        sup.spawn("mcap", Stage::Logger, Restart::Never, false, move |ctx| {
-            mcap_log::run(ctx, mcap.clone(), "soak".into())
-        });
+        // The logger runs on its own runtime on the wall clock: its writer is a long
+        // `spawn_blocking` task, and tokio does not auto-advance a paused clock while one runs.
+        // Its bus subscription is taken here, so it sees everything from the start.
+        let cancel = tokio_util::sync::CancellationToken::new();
+        let ctx = ActorCtx {
+            name: "mcap",
+            bus: bus.clone(),
+            cancel: cancel.clone(),
+            restarts: 0,
+        };
+        let log_task = log_rt.spawn(mcap_log::run(ctx, mcap, "soak".into()));
         let vehicle_cfg = VehicleConfig::new(MavAddress::UdpOut(arena.vehicle));
         let (link, vehicle) = VehicleLink::new(vehicle_cfg, Vec::new());
         let link = std::sync::Arc::new(link);
@@ -169,12 +186,22 @@ fn main() {
             },
         );
         next(&mut states).await;
+        eprintln!("soak: heartbeat");
         next(&mut status).await;
+        eprintln!("soak: mocap status");
         // The estimator settles on the mocap before the pre-flight compares the two.
         tokio::time::sleep(Duration::from_secs(5)).await;
+        eprintln!("soak: pre-flight");
         let report = offboard.start().await.unwrap();
         assert!(report.passed, "pre-flight: {report:?}");
 
+        // Counted from the start of the stream: what queued up during the start-up is not.
+        while poses.try_recv().is_some() {}
+        while setpoints.try_recv().is_some() {}
+        while frames.try_recv().is_some() {}
+        while events.try_recv().is_some() {}
+        let lag0 = poses.lagged() + setpoints.lagged() + frames.lagged() + events.lagged()
+            + logger.lagged();
         let mut rows = Vec::new();
         let mut row = Row::default();
         let started = Instant::now();
@@ -188,7 +215,8 @@ fn main() {
                     row.wall_s = started.elapsed().as_secs_f64();
                     row.rss_kb = rss_kb();
                     row.lagged = poses.lagged() + setpoints.lagged() + frames.lagged()
-                        + events.lagged() + logger.lagged();
+                        + events.lagged() + logger.lagged() - lag0;
+                    eprintln!("soak: {:.0} s simulated, {:.1} s wall, RSS {} kB", row.sim_s, row.wall_s, row.rss_kb);
                     rows.push(row.clone());
                 }
                 e = next(&mut events) => {
@@ -214,6 +242,8 @@ fn main() {
             }
         }
         let _ = sup.shutdown(Duration::from_secs(10)).await;
+        cancel.cancel();
+        log_task.await.unwrap().unwrap();
         let _ = stop_tx.send(());
         sim.await.unwrap().unwrap();
         rows
@@ -250,15 +280,14 @@ fn main() {
     let after: Vec<&Row> = rows.iter().skip(warm.max(1)).collect();
     let rss_growth = after.last().unwrap().rss_kb - after.first().unwrap().rss_kb;
     let rss_max_growth = after.iter().map(|r| r.rss_kb).max().unwrap() - after[0].rss_kb;
-    let per_period: Vec<f64> = after
-        .windows(2)
-        .map(|w| (w[1].log_bytes - w[0].log_bytes) as f64)
-        .collect();
-    let mean = per_period.iter().sum::<f64>() / per_period.len().max(1) as f64;
-    let spread = per_period
-        .iter()
-        .map(|b| (b - mean).abs() / mean)
-        .fold(0.0, f64::max);
+    // The logger reports once a wall second, so per-sample volumes jitter; compare the two
+    // halves of the flight after the warm-up instead, bytes per simulated second.
+    let mid = after.len() / 2;
+    let rate = |a: &Row, b: &Row| (b.log_bytes - a.log_bytes) as f64 / (b.sim_s - a.sim_s);
+    let first_half = rate(after[0], after[mid]);
+    let second_half = rate(after[mid], after[after.len() - 1]);
+    let mean = (first_half + second_half) / 2.0;
+    let spread = (first_half - second_half).abs() / mean / 2.0;
     let sim_s = last.sim_s;
     println!();
     println!(
@@ -272,11 +301,10 @@ fn main() {
         after.last().unwrap().rss_kb
     );
     println!(
-        "rates: mocap {:.1} Hz, setpoints {:.1} Hz; log {:.2} MB per {} s (spread ±{:.1} %), {:.1} MB on disk",
+        "rates: mocap {:.1} Hz, setpoints {:.1} Hz; log {:.1} kB per simulated s (halves ±{:.1} %), {:.1} MB on disk",
         last.poses as f64 / sim_s,
         last.setpoints as f64 / sim_s,
-        mean / 1e6,
-        sample.as_secs(),
+        mean / 1e3,
         spread * 100.0,
         on_disk as f64 / 1e6
     );
@@ -299,7 +327,7 @@ fn main() {
             failed.push("RSS grew more than 1 MiB after warm-up");
         }
         if spread > 0.10 {
-            failed.push("log volume per period varies more than 10 %");
+            failed.push("log volume of the two halves differs by more than 10 %");
         }
         if on_disk < last.log_bytes {
             failed.push("the files on disk hold less than the logger reported");
