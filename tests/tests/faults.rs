@@ -958,3 +958,39 @@ fn garbage_and_forged_frames_on_the_vehicle_link_mid_flight_are_counted_and_the_
     );
     assert!(gap <= 2 * 20_000_000, "setpoint gap {:.1} ms", s(gap) * 1e3);
 }
+
+#[test]
+fn a_trajectory_that_leaves_the_geofence_is_refused_by_the_preflight_with_its_reason_and_nothing_is_armed()
+ {
+    // The loop 3 m north of the origin, the fence at 2.5 m: the operator's typo.
+    let mut flight = Flight::short(10.0, OffboardAbort::Land);
+    flight.offboard.amplitude_north_m = 3.0;
+    let (result, received) = fly_with(
+        flight,
+        |_, _| {},
+        |_, faults| async move {
+            // Whatever reached the vehicle once the experiment has given up (the relay sees all).
+            faults
+        },
+    );
+    let Err(ExperimentError::Preflight { failed, report }) = &result else {
+        panic!("expected the pre-flight to refuse, got {result:?}");
+    };
+    assert!(!report.passed);
+    assert!(failed.contains("geofence"), "{failed}");
+    let fence = report
+        .items
+        .iter()
+        .find(|i| i.name == "geofence")
+        .expect("the geofence item");
+    assert!(!fence.detail.is_empty(), "a reason is given: {fence:?}");
+    eprintln!("refused: {failed}");
+    let commands = received.received_commands.lock().unwrap().clone();
+    assert!(
+        commands
+            .iter()
+            .all(|c| c.0 != MavCmd::MAV_CMD_COMPONENT_ARM_DISARM
+                && c.0 != MavCmd::MAV_CMD_DO_SET_MODE),
+        "no arm, no mode change reached the vehicle: {commands:?}"
+    );
+}
