@@ -47,7 +47,15 @@ async fn run_async(cfg: parcelgcs_config::Config, log_layer: BusLogLayer) -> any
     crate::wiring::spawn_control(&mut sup, &cfg, vehicle.as_ref(), backoff);
     // Also asked by the Zenoh bridge's config/* queryables.
     let configurator = crate::wiring::spawn_configurator(&mut sup, &cfg, vehicle.as_ref()).await?;
-    crate::wiring::spawn_zenoh(&mut sup, &cfg, vehicle.as_ref(), configurator.as_ref())?;
+    // Started by the Zenoh bridge's cmd/start_experiment.
+    let offboard = crate::wiring::spawn_offboard(&mut sup, &cfg, vehicle.as_ref())?;
+    crate::wiring::spawn_zenoh(
+        &mut sup,
+        &cfg,
+        vehicle.as_ref(),
+        configurator.as_ref(),
+        offboard.as_ref(),
+    )?;
     info!(vehicle = %cfg.daemon.vehicle_name, "parcelgcs running");
 
     let mut sigint = signal(SignalKind::interrupt()).context("install SIGINT handler")?;

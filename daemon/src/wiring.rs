@@ -5,6 +5,7 @@ use parcelgcs_actors::battery::BatteryActor;
 use parcelgcs_actors::configurator::{
     Configurator, ConfiguratorHandle, ConfiguratorSettings, Target, control,
 };
+use parcelgcs_actors::offboard::{OffboardActor, OffboardHandle, OffboardSettings};
 use parcelgcs_actors::rtk::RtkRelay;
 use parcelgcs_actors::supervisor::{Backoff, Restart, Stage, Supervisor};
 use parcelgcs_actors::vehicle::{VehicleHandle, VehicleLink};
@@ -179,6 +180,48 @@ pub async fn spawn_configurator(
     Ok(Some(handle))
 }
 
+/// The offboard actor of the paper's Table 2 experiment, when `[offboard]` and `[vehicle]` are
+/// given, in the control stage. It streams nothing until a start arrives (the Zenoh bridge's
+/// `cmd/start_experiment`), then runs its pre-flight check and the flight; `cmd/abort`, a mocap
+/// dropout, link loss or a battery safety event end it. Without a plan at hand the pre-flight
+/// compares no parameters (the configurator verifies an upload read-back instead) and expects as
+/// many modules as `[battery]` lists. It flies once: it is not restarted, so a second experiment
+/// needs a daemon restart.
+pub fn spawn_offboard(
+    sup: &mut Supervisor,
+    cfg: &Config,
+    vehicle: Option<&VehicleHandle>,
+) -> anyhow::Result<Option<OffboardHandle>> {
+    let (Some(o), Some(vehicle)) = (&cfg.offboard, vehicle) else {
+        return Ok(None);
+    };
+    let (mut settings, table2) = OffboardSettings::from_config(o);
+    settings.modules_expected = cfg
+        .battery
+        .as_ref()
+        .map_or(0, |b| u32::try_from(b.module.len()).unwrap_or(u32::MAX));
+    let traj = parcelgcs_airframe::trajectory::Trajectory::new(table2)
+        .context("the [offboard] trajectory")?;
+    let (actor, handle) = OffboardActor::new(settings, traj, vehicle.clone());
+    let mut slot = Some(actor);
+    sup.spawn(
+        "offboard",
+        Stage::Control,
+        Restart::Never,
+        false,
+        move |ctx| {
+            let actor = slot.take();
+            async move {
+                match actor {
+                    Some(a) => a.run(ctx).await,
+                    None => Err("the offboard actor flies once and does not restart".into()),
+                }
+            }
+        },
+    );
+    Ok(Some(handle))
+}
+
 /// The Zenoh bridge for remote operators, in the logger stage (it stops after the vehicle link,
 /// so operators see the shutdown); restarted with backoff while the router is unreachable. Its
 /// commands go through the vehicle link and a mission client on it, its configuration requests
@@ -189,6 +232,7 @@ pub fn spawn_zenoh(
     cfg: &Config,
     vehicle: Option<&VehicleHandle>,
     configurator: Option<&parcelgcs_actors::configurator::ConfiguratorHandle>,
+    offboard: Option<&OffboardHandle>,
 ) -> anyhow::Result<()> {
     let Some(z) = &cfg.zenoh else {
         return Ok(());
@@ -207,7 +251,7 @@ pub fn spawn_zenoh(
     let targets = CommandTargets {
         vehicle: vehicle.cloned(),
         mission,
-        offboard: None,
+        offboard: offboard.cloned(),
         configurator: configurator.cloned(),
     };
     let bridge = std::sync::Arc::new(ZenohBridge::from_config(

@@ -8,7 +8,7 @@ use tokio::process::{Child, Command};
 
 const BIN: &str = env!("CARGO_BIN_EXE_parcelgcs");
 
-fn write_config(dir: &Path, body: &str) -> PathBuf {
+pub(crate) fn write_config(dir: &Path, body: &str) -> PathBuf {
     let path = dir.join("parcelgcs.toml");
     std::fs::write(&path, body).unwrap();
     path
@@ -38,7 +38,9 @@ dir = "{d}/rrd"
 }
 
 /// Starts `parcelgcs run` with JSON logs; returns the child and a task collecting log messages.
-fn start_daemon(config: &Path) -> (Child, tokio::sync::mpsc::Receiver<serde_json::Value>) {
+pub(crate) fn start_daemon(
+    config: &Path,
+) -> (Child, tokio::sync::mpsc::Receiver<serde_json::Value>) {
     let mut child = Command::new(BIN)
         .args(["--log-format", "json", "run", "--config"])
         .arg(config)
@@ -62,7 +64,10 @@ fn start_daemon(config: &Path) -> (Child, tokio::sync::mpsc::Receiver<serde_json
     (child, rx)
 }
 
-async fn wait_log(rx: &mut tokio::sync::mpsc::Receiver<serde_json::Value>, message: &str) {
+pub(crate) async fn wait_log(
+    rx: &mut tokio::sync::mpsc::Receiver<serde_json::Value>,
+    message: &str,
+) {
     tokio::time::timeout(EVENT_TIMEOUT, async {
         while let Some(v) = rx.recv().await {
             if v["message"].as_str().is_some_and(|m| m.contains(message)) {
