@@ -48,6 +48,9 @@ use tokio::net::UdpSocket;
 const COMMAND_LONG_ID: u32 = 76;
 const SET_POSITION_TARGET_LOCAL_NED_ID: u32 = 84;
 
+/// A COMMAND_LONG as the vehicle received it: command, confirmation, params 1-7.
+type Received = (MavCmd, u8, [f32; 7]);
+
 /// The faults the rig can inject, shared with the scenario.
 #[derive(Clone)]
 struct Faults {
@@ -58,7 +61,7 @@ struct Faults {
     /// The relay drops every datagram between the vehicle link and the vehicle.
     cut: Arc<AtomicBool>,
     /// Every COMMAND_LONG that reached the vehicle: (command, confirmation).
-    received_commands: Arc<Mutex<Vec<(MavCmd, u8, [f32; 7])>>>,
+    received_commands: Arc<Mutex<Vec<Received>>>,
     /// The vehicle's latest HEARTBEAT as it left the vehicle (cut or not): custom mode, armed.
     vehicle_heartbeat: Arc<Mutex<Option<(u32, bool)>>>,
 }
@@ -661,7 +664,7 @@ fn a_vehicle_link_cut_mid_flight_goes_down_and_up_on_the_bus_resynchronises_the_
             let mut states = bus.subscribe::<VehicleState>();
             let mut events = bus.subscribe::<OffboardEvent>();
             let mut frames = bus.subscribe::<MavlinkFrame>();
-            let clock = bus.clock().clone();
+            let clock = *bus.clock();
             async move {
                 loop {
                     let sp = next(&mut setpoints).await;
