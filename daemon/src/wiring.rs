@@ -142,41 +142,14 @@ pub async fn spawn_configurator(
         .await
         .with_context(|| format!("the [control] socket {}", path.display()))?;
     let (actor, handle) = Configurator::new(settings, vehicle.cloned());
-    let mut actor = Some(actor);
-    sup.spawn(
-        "configurator",
-        Stage::Control,
-        Restart::Never,
-        false,
-        move |ctx| {
-            let actor = actor.take();
-            async move {
-                match actor {
-                    Some(a) => a.run(ctx).await,
-                    None => Err("the configurator does not restart".into()),
-                }
-            }
-        },
-    );
-    let mut endpoint = Some((listener, path, handle.clone()));
-    sup.spawn(
-        "control",
-        Stage::Control,
-        Restart::Never,
-        false,
-        move |ctx| {
-            let endpoint = endpoint.take();
-            async move {
-                match endpoint {
-                    Some((listener, path, handle)) => {
-                        control::serve(listener, path, handle, ctx.cancel.clone()).await;
-                        Ok(())
-                    }
-                    None => Err("the control endpoint does not restart".into()),
-                }
-            }
-        },
-    );
+    sup.spawn_once("configurator", Stage::Control, false, move |ctx| {
+        actor.run(ctx)
+    });
+    let endpoint = handle.clone();
+    sup.spawn_once("control", Stage::Control, false, move |ctx| async move {
+        control::serve(listener, path, endpoint, ctx.cancel.clone()).await;
+        Ok(())
+    });
     Ok(Some(handle))
 }
 
@@ -203,22 +176,7 @@ pub fn spawn_offboard(
     let traj = parcelgcs_airframe::trajectory::Trajectory::new(table2)
         .context("the [offboard] trajectory")?;
     let (actor, handle) = OffboardActor::new(settings, traj, vehicle.clone());
-    let mut slot = Some(actor);
-    sup.spawn(
-        "offboard",
-        Stage::Control,
-        Restart::Never,
-        false,
-        move |ctx| {
-            let actor = slot.take();
-            async move {
-                match actor {
-                    Some(a) => a.run(ctx).await,
-                    None => Err("the offboard actor flies once and does not restart".into()),
-                }
-            }
-        },
-    );
+    sup.spawn_once("offboard", Stage::Control, false, move |ctx| actor.run(ctx));
     Ok(Some(handle))
 }
 

@@ -164,6 +164,26 @@ impl Supervisor {
         self.escalate_rx.take()
     }
 
+    /// Starts an actor that cannot be built again because it owns what it was made with (a
+    /// mailbox whose handle others hold, a bound socket): it runs once and is never restarted.
+    /// Its end and its failure are reported, and escalated when critical, like any other's.
+    pub fn spawn_once<F, Fut>(&mut self, name: &'static str, stage: Stage, critical: bool, run: F)
+    where
+        F: FnOnce(ActorCtx) -> Fut + Send + 'static,
+        Fut: Future<Output = ActorResult> + Send + 'static,
+    {
+        let mut run = Some(run);
+        self.spawn(name, stage, Restart::Never, critical, move |ctx| {
+            let run = run.take();
+            async move {
+                match run {
+                    Some(f) => f(ctx).await,
+                    None => Err(format!("{name} runs once and is not restarted").into()),
+                }
+            }
+        });
+    }
+
     /// Starts an actor. `factory` builds one run of it; it is called again for each restart.
     pub fn spawn<F, Fut>(
         &mut self,

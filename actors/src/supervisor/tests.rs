@@ -142,6 +142,36 @@ async fn a_critical_actor_that_fails_is_escalated_and_not_restarted_when_final()
 }
 
 #[tokio::test(start_paused = true)]
+async fn a_run_once_actor_owns_its_mailbox_runs_once_and_its_failure_is_reported_not_restarted() {
+    let bus = bus();
+    let mut events = bus.subscribe::<SupervisorEvent>();
+    let mut sup = Supervisor::new(bus.clone(), Backoff::default());
+    // The actor owns a receiver: it cannot be built a second time.
+    let (tx, mut rx) = mpsc::channel::<u32>(1);
+    sup.spawn_once("offboard", Stage::Control, false, move |_ctx| async move {
+        let n = rx.recv().await.unwrap_or(0);
+        Err::<(), ActorError>(format!("flight {n} aborted").into())
+    });
+    tx.send(7).await.unwrap();
+    let failed = next_kind(&mut events, "failed").await;
+    assert!(
+        failed.msg.detail.contains("flight 7 aborted"),
+        "{}",
+        failed.msg.detail
+    );
+    tokio::time::sleep(Duration::from_secs(60)).await;
+    // Nothing restarted it: no "restarting" and no second "started" followed the failure.
+    while let Some(e) = events.try_recv() {
+        assert!(
+            e.msg.kind != "restarting" && e.msg.kind != "started",
+            "a run-once actor came back: {:?}",
+            e.msg
+        );
+    }
+    sup.shutdown(Duration::from_secs(1)).await;
+}
+
+#[tokio::test(start_paused = true)]
 async fn shutdown_stops_sources_first_and_loggers_last() {
     let bus = bus();
     let mut sup = Supervisor::new(bus.clone(), Backoff::default());
