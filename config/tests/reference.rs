@@ -93,6 +93,7 @@ fn fully_populated() -> Config {
             return_discharged: 3,
             land_discharged: 4,
             lost_action: BatteryAction::Return,
+            on_actor_failure: BatteryAction::Return,
             imbalance_soc_pct: 20,
             imbalance_action: BatteryAction::None,
             module: vec![

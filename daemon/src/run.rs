@@ -60,17 +60,37 @@ async fn run_async(cfg: parcelgcs_config::Config, log_layer: BusLogLayer) -> any
 
     let mut sigint = signal(SignalKind::interrupt()).context("install SIGINT handler")?;
     let mut sigterm = signal(SignalKind::terminate()).context("install SIGTERM handler")?;
-    tokio::select! {
-        _ = sigint.recv() => info!("SIGINT: shutting down"),
-        _ = sigterm.recv() => info!("SIGTERM: shutting down"),
-        Some(e) = escalations.recv() => {
-            error!(actor = e.actor, error = %e.error, fatal = e.fatal, "critical actor failed");
-            if !e.fatal {
-                // A critical link that restarts keeps the daemon up; only a final failure
-                // ends the run. Wait for a signal as usual.
-                tokio::select! {
-                    _ = sigint.recv() => info!("SIGINT: shutting down"),
-                    _ = sigterm.recv() => info!("SIGTERM: shutting down"),
+    // The battery watch's own failure commands its safe action once per run, not per restart.
+    let mut battery_failed_safe = false;
+    loop {
+        tokio::select! {
+            _ = sigint.recv() => {
+                info!("SIGINT: shutting down");
+                break;
+            }
+            _ = sigterm.recv() => {
+                info!("SIGTERM: shutting down");
+                break;
+            }
+            Some(e) = escalations.recv() => {
+                error!(actor = e.actor, error = %e.error, fatal = e.fatal, "critical actor failed");
+                if let (Some(b), "battery", false) = (&cfg.battery, e.actor, battery_failed_safe) {
+                    battery_failed_safe = true;
+                    let (bus, vehicle, b, error) =
+                        (bus.clone(), vehicle.clone(), b.clone(), e.error.clone());
+                    // Off the select: the ACK wait must not hold up signals or other escalations.
+                    tokio::spawn(async move {
+                        let answer =
+                            parcelgcs_actors::battery::fail_safe(&bus, vehicle.as_ref(), &b, &error)
+                                .await;
+                        warn!(action = b.on_actor_failure.name(), answer = ?answer,
+                            "battery watch failed: safe action sent");
+                    });
+                }
+                // A critical actor that restarts keeps the daemon up; only a final failure
+                // ends the run.
+                if e.fatal {
+                    break;
                 }
             }
         }

@@ -208,6 +208,57 @@ impl BatteryActor {
     }
 }
 
+/// The battery watch itself has failed (its actor panicked or lost the bus, and the supervisor
+/// escalated it): until it runs again every module is as good as lost. Publishes a safety event
+/// of kind "actor_failed" (the offboard actor stops its trajectory on any safety event) and sends
+/// `[battery] on_actor_failure` to the vehicle with the link's ACK wait and retries. Whoever
+/// receives the escalation calls it, once per run: a watch that keeps failing must not command in
+/// a storm. Returns the vehicle's answer ("accepted", "denied", "timeout", "no_vehicle_link"), or
+/// `None` when the action commands nothing.
+pub async fn fail_safe(
+    bus: &Bus,
+    vehicle: Option<&VehicleHandle>,
+    cfg: &BatteryConfig,
+    error: &str,
+) -> Option<String> {
+    let action = cfg.on_actor_failure;
+    let commands = matches!(action, BatteryAction::Return | BatteryAction::Land);
+    let modules = u32::try_from(cfg.module.len()).unwrap_or(u32::MAX);
+    let event = SafetyEvent {
+        source: "battery".into(),
+        kind: "actor_failed".into(),
+        action: action.name().into(),
+        commanded: commands.then(|| action.name().into()),
+        message: format!(
+            "the battery safety actor failed ({error}); no module is watched: {}",
+            action.name()
+        ),
+        discharged: 0,
+        lost: modules,
+        modules_total: modules,
+        modules: Vec::new(),
+    };
+    log_event(&event);
+    bus.publish(event);
+    let command = match action {
+        BatteryAction::Return => MavCmd::MAV_CMD_NAV_RETURN_TO_LAUNCH,
+        BatteryAction::Land => MavCmd::MAV_CMD_NAV_LAND,
+        BatteryAction::None | BatteryAction::Warn => return None,
+    };
+    let Some(vehicle) = vehicle else {
+        return Some("no_vehicle_link".into());
+    };
+    let request = CommandRequest {
+        command,
+        params: command_params(action),
+        requested_by: "battery".into(),
+    };
+    Some(match vehicle.command(request).await {
+        Ok(o) => o.result,
+        Err(e) => e.to_string(),
+    })
+}
+
 /// COMMAND_LONG parameters: RTL has none; for LAND, NaN yaw and position mean "here, as is"
 /// (MAVLink's convention for MAV_CMD_NAV_LAND), abort altitude and precision-land mode 0.
 fn command_params(action: BatteryAction) -> [f32; 7] {

@@ -850,3 +850,87 @@ async fn the_actor_replays_a_candump_log_and_escalates_with_no_vehicle_to_land()
         "a second of four modules at least: {s:?}"
     );
 }
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_failed_battery_watch_raises_its_safety_event_and_lands_the_vehicle_with_an_ack() {
+    use crate::bus::{Bus, BusCapacity, SafetyEvent};
+    use crate::clock::Clock;
+    use crate::supervisor::ActorCtx;
+    use crate::vehicle::VehicleLink;
+    use parcelgcs_config::{MavAddress, VehicleConfig};
+    use parcelgcs_protocols::mav::common::{
+        COMMAND_ACK_DATA, HEARTBEAT_DATA, MavAutopilot, MavCmd, MavMessage, MavResult, MavType,
+    };
+    use parcelgcs_protocols::mav::{Encoder, Framer};
+
+    let vehicle_sock = tokio::net::UdpSocket::bind("127.0.0.1:0").await.unwrap();
+    let addr = vehicle_sock.local_addr().unwrap();
+    let bus = Bus::new(Clock::new(), BusCapacity::default());
+    let mut events = bus.subscribe::<SafetyEvent>();
+    let (link, handle) = VehicleLink::new(VehicleConfig::new(MavAddress::UdpOut(addr)), Vec::new());
+    let cancel = tokio_util::sync::CancellationToken::new();
+    let ctx = ActorCtx {
+        name: "vehicle",
+        bus: bus.clone(),
+        cancel: cancel.clone(),
+        restarts: 0,
+    };
+    let link_task = tokio::spawn(async move { link.run(ctx).await.map_err(|e| e.to_string()) });
+    // The vehicle: a PX4 heartbeat for every datagram from the ground, an ACK for the first
+    // COMMAND_LONG; it reports the commands it received.
+    let vehicle = tokio::spawn(async move {
+        let mut framer = Framer::new(None);
+        let mut enc = Encoder::new(1, 1, None);
+        let mut buf = [0u8; 2048];
+        loop {
+            let (n, from) = vehicle_sock.recv_from(&mut buf).await.unwrap();
+            let hb = MavMessage::HEARTBEAT(HEARTBEAT_DATA {
+                autopilot: MavAutopilot::MAV_AUTOPILOT_PX4,
+                mavtype: MavType::MAV_TYPE_QUADROTOR,
+                ..HEARTBEAT_DATA::default()
+            });
+            vehicle_sock
+                .send_to(&enc.encode(&hb, 0), from)
+                .await
+                .unwrap();
+            for f in framer.decode_datagram(&buf[..n]).into_iter().flatten() {
+                if let Some(MavMessage::COMMAND_LONG(c)) = f.message {
+                    let ack = MavMessage::COMMAND_ACK(COMMAND_ACK_DATA {
+                        command: c.command,
+                        result: MavResult::MAV_RESULT_ACCEPTED,
+                        ..COMMAND_ACK_DATA::default()
+                    });
+                    vehicle_sock
+                        .send_to(&enc.encode(&ack, 0), from)
+                        .await
+                        .unwrap();
+                    return c.command;
+                }
+            }
+        }
+    });
+
+    let mut cfg = config();
+    cfg.on_actor_failure = BatteryAction::Land;
+    let result = super::fail_safe(&bus, Some(&handle), &cfg, "panicked: test").await;
+    assert_eq!(result.as_deref(), Some("accepted"));
+    let e = events.recv().await.unwrap().msg;
+    assert_eq!(
+        (e.kind.as_str(), e.action.as_str(), e.commanded.as_deref()),
+        ("actor_failed", "land", Some("land"))
+    );
+    assert!(e.message.contains("panicked: test"), "{}", e.message);
+    assert_eq!(e.lost as usize, cfg.module.len());
+    assert_eq!(vehicle.await.unwrap(), MavCmd::MAV_CMD_NAV_LAND);
+
+    // A warning-only setting raises the event and commands nothing.
+    cfg.on_actor_failure = BatteryAction::Warn;
+    assert_eq!(
+        super::fail_safe(&bus, Some(&handle), &cfg, "again").await,
+        None
+    );
+    let e = events.recv().await.unwrap().msg;
+    assert_eq!((e.action.as_str(), e.commanded), ("warn", None));
+    cancel.cancel();
+    link_task.await.unwrap().unwrap();
+}

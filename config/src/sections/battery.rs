@@ -290,6 +290,10 @@ pub struct BatteryConfig {
     /// A module that used this many points of charge more than its pair is imbalanced.
     #[serde(default = "default_imbalance_soc_pct")]
     pub imbalance_soc_pct: u8,
+    /// What the vehicle is told when the battery watch itself fails (a panic, its bus gone):
+    /// every module is then as good as lost, so the default is a lost module's.
+    #[serde(default = "default_lost_action")]
+    pub on_actor_failure: BatteryAction,
     /// What an imbalanced pair asks for.
     #[serde(default = "default_imbalance_action")]
     pub imbalance_action: BatteryAction,
@@ -372,6 +376,7 @@ impl BatteryConfig {
             return_discharged: DEFAULT_RETURN_DISCHARGED,
             land_discharged: DEFAULT_LAND_DISCHARGED,
             lost_action: BatteryAction::Land,
+            on_actor_failure: BatteryAction::Land,
             imbalance_soc_pct: DEFAULT_IMBALANCE_SOC_PCT,
             imbalance_action: BatteryAction::Warn,
             module,
