@@ -184,6 +184,9 @@ async fn archive_flight_log(bus: &Bus, vehicle: std::net::SocketAddr, mcap_dir: 
     }
 }
 
+/// The demo's mocap dropout time, ms (see where it is used).
+const DEMO_DROPOUT_MS: u64 = 250;
+
 async fn fly(
     drone: parcelgcs_airframe::AssembledDrone,
     upload: Vec<(String, parcelgcs_airframe::export::px4::ParamValue)>,
@@ -193,9 +196,10 @@ async fn fly(
     // The simulated arena on loopback, ports the OS picks.
     let (arena_tx, arena_rx) = tokio::sync::oneshot::channel();
     let (stop_tx, stop_rx) = tokio::sync::oneshot::channel::<()>();
+    let arena_drone = drone.clone();
     let sim = tokio::spawn(async move {
         arena::serve(
-            &drone,
+            &arena_drone,
             ArenaConfig::paper(),
             move |a| {
                 let _ = arena_tx.send(a);
@@ -224,7 +228,7 @@ async fn fly(
     cfg.rerun.enabled = true;
     cfg.rerun.dir = rerun_dir.to_path_buf();
     let mut sup = Supervisor::new(bus.clone(), Backoff::default());
-    crate::wiring::spawn_loggers(&mut sup, &cfg);
+    crate::wiring::spawn_loggers(&mut sup, &cfg, Some(&drone));
 
     // The `[offboard]` defaults (the paper's Table 2); no CAN battery emulator runs here.
     let (offboard, table2) = OffboardSettings::from_config(&OffboardConfig {
@@ -236,6 +240,12 @@ async fn fly(
         server: "127.0.0.1".into(),
         command_port: arena.motive.port(),
         mode: MocapMode::Unicast,
+        // Here Motive is the simulator's emulator, in this process beside the vehicle simulation
+        // and the daemon's actors: a scheduling stall on a busy machine delays its frames, which
+        // a real camera system's would not be. The daemon's default (3 frames, 50 ms) would
+        // abort the flight on such a stall, so the demo allows 250 ms; the dropout path itself is
+        // tested at the default in the test suite.
+        dropout_ms: DEMO_DROPOUT_MS,
         ..MocapConfig::default()
     };
     let mut settings = ExperimentSettings::new(

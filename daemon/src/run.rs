@@ -41,7 +41,8 @@ async fn run_async(cfg: parcelgcs_config::Config, log_layer: BusLogLayer) -> any
     let mut sup = Supervisor::new(bus.clone(), backoff);
     let mut escalations = sup.escalations().context("escalation channel")?;
 
-    crate::wiring::spawn_loggers(&mut sup, &cfg);
+    // No plan at hand: the Rerun recording shows the vehicle's pose without its parcel drawn.
+    crate::wiring::spawn_loggers(&mut sup, &cfg, None);
     let vehicle = crate::wiring::spawn_vehicle(&mut sup, &cfg);
     crate::wiring::spawn_sources(&mut sup, &cfg, vehicle.as_ref());
     crate::wiring::spawn_control(&mut sup, &cfg, vehicle.as_ref(), backoff);

@@ -16,7 +16,11 @@ use parcelgcs_config::Config;
 /// The MCAP and Rerun loggers and the iceoryx2 publisher, in the logger stage (stopped last, so
 /// they record the shutdown of everything else and then finalize their files; local readers see
 /// the vehicle's state to the end).
-pub fn spawn_loggers(sup: &mut Supervisor, cfg: &Config) {
+pub fn spawn_loggers(
+    sup: &mut Supervisor,
+    cfg: &Config,
+    airframe: Option<&parcelgcs_airframe::AssembledDrone>,
+) {
     let vehicle = cfg.daemon.vehicle_name.clone();
     if let Some(iox_cfg) = &cfg.iceoryx2 {
         let (iox_cfg, name) = (iox_cfg.clone(), vehicle.clone());
@@ -35,13 +39,15 @@ pub fn spawn_loggers(sup: &mut Supervisor, cfg: &Config) {
         });
     }
     if cfg.rerun.enabled {
-        let (rerun, name) = (cfg.rerun.clone(), vehicle);
+        let (rerun, name, airframe) = (cfg.rerun.clone(), vehicle, airframe.cloned());
         sup.spawn(
             "rerun",
             Stage::Logger,
             Restart::Backoff,
             false,
-            move |ctx| rerun_log::run(ctx, rerun.clone(), name.clone()),
+            move |ctx| {
+                rerun_log::run_with_airframe(ctx, rerun.clone(), name.clone(), airframe.clone())
+            },
         );
     }
 }
