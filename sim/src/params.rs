@@ -169,6 +169,9 @@ fn definitions() -> Vec<Def> {
         f("EKF2_EVA_NOISE", 0.1, 0.05, 1e6, "rad"),
         f("EKF2_ACC_NOISE", 0.35, 0.01, 1.0, "m/s^2"),
         f("EKF2_GYR_NOISE", 0.015, 0.0001, 0.1, "rad/s"),
+        // Logger (logger_params.c): -1 disabled, 0 from arming to disarming (default), others
+        // (boot until disarm / shutdown) not modelled by the SITL log server.
+        i("SDLOG_MODE", 0, -1.0, 4.0),
         // Control allocation.
         i("CA_AIRFRAME", 0, 0.0, 15.0),
         i("CA_ROTOR_COUNT", 0, 0.0, MAX_CA_ROTORS as f64),

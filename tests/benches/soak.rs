@@ -38,6 +38,7 @@ use parcelgcs_actors::offboard::{OffboardActor, OffboardSettings};
 use parcelgcs_actors::supervisor::{ActorCtx, Backoff, Restart, Stage, Supervisor};
 use parcelgcs_actors::vehicle::VehicleLink;
 use parcelgcs_actors::{Bus, BusCapacity, Clock};
+use parcelgcs_airframe::export::px4::ParamValue;
 use parcelgcs_airframe::trajectory::Trajectory;
 use parcelgcs_airframe::{Catalog, PlanSettings, Platform, plan};
 use parcelgcs_config::{
@@ -169,24 +170,26 @@ fn main() {
         let (settings, table2) = OffboardSettings::from_config(&cfg);
         let traj = Trajectory::new(table2).unwrap();
         let (actor, offboard) = OffboardActor::new(settings, traj, vehicle.clone());
-        let mut slot = Some(actor);
-        sup.spawn(
-            "offboard",
-            Stage::Control,
-            Restart::Never,
-            false,
-            move |ctx| {
-                let actor = slot.take();
-                async move {
-                    match actor {
-                        Some(a) => a.run(ctx).await,
-                        None => Ok(()),
-                    }
-                }
-            },
-        );
+        sup.spawn_once("offboard", Stage::Control, false, move |ctx| actor.run(ctx));
         next(&mut states).await;
         eprintln!("soak: heartbeat");
+        // The vehicle runs in this process, so its memory is in the RSS measured here. PX4's
+        // logger would buffer an hour's ULog in it (the sim keeps logs in memory), so logging
+        // is switched off on the vehicle as an operator would, SDLOG_MODE -1 over PARAM_SET,
+        // and what is measured is the daemon's side.
+        let sdlog = parcelgcs_actors::configurator::upload_params(
+            &vehicle,
+            &bus,
+            parcelgcs_actors::configurator::Target {
+                system: 1,
+                component: 1,
+            },
+            &[("SDLOG_MODE".into(), ParamValue::Int(-1))],
+            parcelgcs_actors::configurator::UploadSettings::default(),
+        )
+        .await
+        .unwrap();
+        assert!(sdlog.all_ok(), "SDLOG_MODE: {sdlog:?}");
         next(&mut status).await;
         eprintln!("soak: mocap status");
         // The estimator settles on the mocap before the pre-flight compares the two.

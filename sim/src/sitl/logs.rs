@@ -25,6 +25,7 @@
 //! are not exposed by the vehicle model).
 
 use crate::lockstep::Sim;
+use crate::params::ParamValue;
 use crate::ulog::{LogLevel, Record, ULogError, ULogWriter};
 use crate::vehicle::{FlightMode, OffboardSetpoint};
 use nalgebra::UnitQuaternion;
@@ -461,7 +462,11 @@ impl LogServer {
     /// samples the topics that are due (battery_status and the text messages from the
     /// BATTERY_STATUS and STATUSTEXT among `emitted`), closes the log at disarming.
     pub fn record(&mut self, sim: &Sim, emitted: &[MavMessage]) {
-        let armed = sim.status().armed;
+        // SDLOG_MODE -1 is PX4's "logging disabled": nothing opens (a log already open still
+        // closes at disarm, as PX4's logger reads the mode only when it would start one).
+        let disabled =
+            matches!(sim.params().get("SDLOG_MODE"), Some(ParamValue::Int32(m)) if m < 0);
+        let armed = sim.status().armed && !(disabled && self.recording.is_none());
         let now = sim.time_us();
         if armed && self.recording.is_none() {
             match Recording::open(sim) {
@@ -785,6 +790,28 @@ mod tests {
             ..Default::default()
         }));
         assert_eq!(r.len(), 2);
+    }
+
+    #[test]
+    fn with_sdlog_mode_minus_one_an_arm_cycle_logs_nothing() {
+        let drone = fixtures::quad_x();
+        let mut sim = Sim::new(&drone, SimConfig::default()).unwrap();
+        sim.params_mut()
+            .set("SDLOG_MODE", ParamValue::Int32(-1))
+            .unwrap();
+        let mut s = LogServer::new();
+        sim.step(2.0);
+        sim.arm().unwrap();
+        sim.takeoff(Some(2.0)).unwrap();
+        for _ in 0..500 {
+            sim.step(0.001);
+            s.record(&sim, &[]);
+        }
+        assert!(!s.recording());
+        sim.disarm();
+        sim.step(0.001);
+        s.record(&sim, &[]);
+        assert!(s.logs().is_empty());
     }
 
     #[test]
