@@ -291,22 +291,7 @@ pub async fn fly(
         })
         .collect();
     let (actor, offboard) = OffboardActor::new(offboard_settings, traj, vehicle.clone());
-    let mut slot = Some(actor);
-    sup.spawn(
-        "offboard",
-        Stage::Control,
-        Restart::Never,
-        false,
-        move |ctx| {
-            let actor = slot.take();
-            async move {
-                match actor {
-                    Some(a) => a.run(ctx).await,
-                    None => Ok(()),
-                }
-            }
-        },
-    );
+    sup.spawn_once("offboard", Stage::Control, false, move |ctx| actor.run(ctx));
 
     // 1. The vehicle is there.
     let first = tokio::time::timeout(settings.heartbeat_timeout, next(&mut states))
