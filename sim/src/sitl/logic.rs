@@ -910,7 +910,8 @@ impl SitlVehicle {
             self.last_time_us = self.now_us();
             let mark = out.len();
             self.emit(&mut out);
-            self.logs.record(&self.sim, out.get(mark..).unwrap_or_default());
+            self.logs
+                .record(&self.sim, out.get(mark..).unwrap_or_default());
             self.logs.poll(&mut out);
         }
         // TIMESYNC requests last, stamped with the time the step ends: the runner sends a step's
