@@ -934,3 +934,182 @@ async fn a_failed_battery_watch_raises_its_safety_event_and_lands_the_vehicle_wi
     cancel.cancel();
     link_task.await.unwrap().unwrap();
 }
+
+/// One round of healthy BatteryInfo from modules 10..=13, as an adapter's SLCAN bytes.
+fn healthy_round_slcan(round: u64) -> Vec<u8> {
+    use parcelgcs_protocols::dronecan::{BatteryInfo, BatteryStatusFlags, Message};
+    let mut out = Vec::new();
+    for node in 10..14u8 {
+        let b = BatteryInfo {
+            temperature_k: 300.0,
+            voltage_v: 15.6,
+            current_a: 5.0,
+            average_power_10sec_w: 0.0,
+            remaining_capacity_wh: 50.0,
+            full_charge_capacity_wh: 77.0,
+            hours_to_full_charge_h: 0.0,
+            status_flags: BatteryStatusFlags::IN_USE,
+            state_of_health_pct: 100,
+            state_of_charge_pct: 70,
+            state_of_charge_pct_stdev: 2,
+            battery_id: 0,
+            model_instance_id: 0,
+            model_name: Vec::new(),
+        };
+        for f in Message::BatteryInfo(b)
+            .to_frames(16, node, (round % 32) as u8)
+            .unwrap()
+        {
+            slcan::encode_frame(&f, &mut out);
+        }
+    }
+    out
+}
+
+/// The socat process of a pty pair, killed when dropped (the adapter unplugged).
+struct Socat(std::process::Child);
+
+impl Drop for Socat {
+    fn drop(&mut self) {
+        let _ = self.0.kill();
+        let _ = self.0.wait();
+    }
+}
+
+/// A socat pty pair whose ends are the symlinks `adapter` (the actor's) and `modules` (ours),
+/// as a USB adapter's device node comes back under the same name when it is plugged in again.
+async fn pty_pair(dir: &std::path::Path) -> Socat {
+    let (a, m) = (dir.join("adapter"), dir.join("modules"));
+    let _ = std::fs::remove_file(&a);
+    let _ = std::fs::remove_file(&m);
+    let child = Socat(
+        std::process::Command::new("socat")
+            .arg(format!("pty,raw,echo=0,link={}", a.display()))
+            .arg(format!("pty,raw,echo=0,link={}", m.display()))
+            .stderr(std::process::Stdio::null())
+            .spawn()
+            .expect("socat (in .ci/apt-packages.txt)"),
+    );
+    // socat makes the links once both ptys exist: wait for that event.
+    tokio::time::timeout(std::time::Duration::from_secs(10), async {
+        while !(a.exists() && m.exists()) {
+            tokio::task::yield_now().await;
+            tokio::time::sleep(std::time::Duration::from_millis(5)).await;
+        }
+    })
+    .await
+    .expect("socat's links appear");
+    child
+}
+
+/// Writes healthy module reports to the `modules` end every 100 ms until it fails (the pair is
+/// gone) or is aborted.
+fn feed_modules(path: std::path::PathBuf) -> tokio::task::JoinHandle<()> {
+    tokio::spawn(async move {
+        use tokio::io::AsyncWriteExt;
+        use tokio_serial::SerialPortBuilderExt;
+        let Ok(mut port) =
+            tokio_serial::new(path.display().to_string(), 115_200).open_native_async()
+        else {
+            return;
+        };
+        for round in 0.. {
+            if port.write_all(&healthy_round_slcan(round)).await.is_err() {
+                return;
+            }
+            tokio::time::sleep(std::time::Duration::from_millis(100)).await;
+        }
+    })
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_can_adapter_closed_and_reopened_is_reopened_and_its_silent_modules_count_as_lost() {
+    use crate::bus::{Bus, BusCapacity, CanLinkStats, SafetyEvent};
+    use crate::clock::Clock;
+    use crate::supervisor::{ActorCtx, Backoff};
+    use std::time::Duration;
+    let dir = tempfile::tempdir().unwrap();
+    let socat = pty_pair(dir.path()).await;
+    let mut cfg = config();
+    cfg.can = CanAddress::Slcan {
+        path: dir.path().join("adapter").display().to_string(),
+        baud: 115_200,
+    };
+    let bus = Bus::new(Clock::new(), BusCapacity::default());
+    let mut stats = bus.subscribe::<CanLinkStats>();
+    let mut events = bus.subscribe::<SafetyEvent>();
+    let backoff = Backoff {
+        initial: Duration::from_millis(100),
+        max: Duration::from_millis(400),
+        ..Backoff::default()
+    };
+    let actor = std::sync::Arc::new(super::BatteryActor::new(cfg, None, backoff));
+    let cancel = tokio_util::sync::CancellationToken::new();
+    let ctx = ActorCtx {
+        name: "battery",
+        bus: bus.clone(),
+        cancel: cancel.clone(),
+        restarts: 0,
+    };
+    let run = tokio::spawn({
+        let actor = actor.clone();
+        async move { actor.run(ctx).await.map_err(|e| e.to_string()) }
+    });
+    let mut feeder = feed_modules(dir.path().join("modules"));
+    // 1. Open, and the four modules are heard.
+    let first = tokio::time::timeout(Duration::from_secs(20), async {
+        loop {
+            let s = stats.recv().await.unwrap().msg;
+            if s.open && s.transfers >= 8 {
+                return s;
+            }
+        }
+    })
+    .await
+    .expect("the adapter opens and the modules are heard");
+
+    // 2. The adapter goes away: the link closes and, after lost_after_ms, every module is lost.
+    drop(socat);
+    feeder.abort();
+    tokio::time::timeout(Duration::from_secs(20), async {
+        loop {
+            let s = stats.recv().await.unwrap().msg;
+            if !s.open {
+                return;
+            }
+        }
+    })
+    .await
+    .expect("the link reports closed");
+    let lost = tokio::time::timeout(Duration::from_secs(20), async {
+        loop {
+            let e = events.recv().await.unwrap().msg;
+            if e.kind == "lost" {
+                return e;
+            }
+        }
+    })
+    .await
+    .expect("the silent modules are lost");
+    assert_eq!(lost.action, "land", "{lost:?}");
+    assert!(lost.lost >= 1, "{lost:?}");
+
+    // 3. Plugged in again under the same name: reopened, heard again.
+    let socat = pty_pair(dir.path()).await;
+    feeder = feed_modules(dir.path().join("modules"));
+    let again = tokio::time::timeout(Duration::from_secs(20), async {
+        loop {
+            let s = stats.recv().await.unwrap().msg;
+            if s.open && s.reopens > first.reopens && s.transfers > first.transfers + 8 {
+                return s;
+            }
+        }
+    })
+    .await
+    .expect("the adapter is reopened and the modules heard again");
+    assert!(again.reopens >= 1, "{again:?}");
+    feeder.abort();
+    cancel.cancel();
+    run.await.unwrap().unwrap();
+    drop(socat);
+}
