@@ -9,7 +9,7 @@
 //! [`pipe`] for how the bus reaches the writer without ever waiting on it.
 //!
 //! Entry point: [`run`], an actor for `Stage::Logger`:
-//! ```ignore
+//! ```text
 //! supervisor.spawn("mcap", Stage::Logger, Restart::Never, false, move |ctx| {
 //!     mcap_log::run(ctx, cfg.mcap.clone(), vehicle_name.clone())
 //! });

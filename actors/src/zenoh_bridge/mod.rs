@@ -30,7 +30,7 @@
 //!
 //! Entry point for the daemon (a supervised actor in the logger stage, so remote operators see
 //! the shutdown of everything else, restarted with backoff when the router is unreachable):
-//! ```ignore
+//! ```text
 //! let bridge = Arc::new(ZenohBridge::from_config(&zenoh_cfg, &cfg.daemon.vehicle_name, targets)?);
 //! sup.spawn("zenoh", Stage::Logger, Restart::Backoff, false, move |ctx| {
 //!     let bridge = bridge.clone();
