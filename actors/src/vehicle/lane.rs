@@ -83,8 +83,8 @@ pub(super) struct RunTx {
 /// The outcome of one encode-and-write on a UDP run.
 #[derive(Debug)]
 pub(super) enum UdpSend {
-    /// Written; the bytes to publish.
-    Sent(Vec<u8>),
+    /// Written, counted and published for the loggers.
+    Sent,
     /// `udpin` before the vehicle has spoken: nobody to send to, dropped (as the loop does).
     NoPeer,
     /// The socket buffer is full; nothing went out.
@@ -146,32 +146,37 @@ impl Lane {
         }
     }
 
-    /// Encodes `msg` with the run's encoder and sends it, under one lock. Only for UDP runs;
-    /// `None` when the run is not UDP (or there is no run).
-    pub(super) fn udp_send(&self, msg: &MavMessage) -> Option<(UdpSend, Bus, u8, u8)> {
-        let mut guard = self.lock();
-        let run = guard.as_mut()?;
-        let udp = run.udp.as_ref()?;
-        let Some(peer) = udp.peer else {
-            return Some((UdpSend::NoPeer, run.bus.clone(), 0, 0));
-        };
-        let bytes = run.encoder.encode(msg, super::wall_us());
-        let outcome = match udp.sock.try_send_to(&bytes, peer) {
-            Ok(_) => {
-                self.counters.frames_out.fetch_add(1, Ordering::Relaxed);
-                self.counters
-                    .bytes_out
-                    .fetch_add(bytes.len() as u64, Ordering::Relaxed);
-                UdpSend::Sent(bytes)
+    /// Encodes `msg` with the run's encoder and sends it, under one lock; a frame that went out
+    /// is published for the loggers after the lock is released. Only for UDP runs; `None` when
+    /// the run is not UDP (or there is no run).
+    pub(super) fn udp_send(&self, msg: &MavMessage) -> Option<UdpSend> {
+        let (bytes, bus, sys, comp) = {
+            let mut guard = self.lock();
+            let run = guard.as_mut()?;
+            let udp = run.udp.as_ref()?;
+            let Some(peer) = udp.peer else {
+                return Some(UdpSend::NoPeer);
+            };
+            let bytes = run.encoder.encode(msg, super::wall_us());
+            match udp.sock.try_send_to(&bytes, peer) {
+                Ok(_) => {}
+                Err(e) if e.kind() == io::ErrorKind::WouldBlock => {
+                    return Some(UdpSend::WouldBlock);
+                }
+                Err(e) => {
+                    // A refused datagram (nobody listening yet) is not fatal for UDP; count it.
+                    self.counters.send_errors.fetch_add(1, Ordering::Relaxed);
+                    return Some(UdpSend::Failed(e));
+                }
             }
-            Err(e) if e.kind() == io::ErrorKind::WouldBlock => UdpSend::WouldBlock,
-            Err(e) => {
-                // A refused datagram (nobody listening yet) is not fatal for UDP; count it.
-                self.counters.send_errors.fetch_add(1, Ordering::Relaxed);
-                UdpSend::Failed(e)
-            }
+            (bytes, run.bus.clone(), run.system_id, run.component_id)
         };
-        Some((outcome, run.bus.clone(), run.system_id, run.component_id))
+        self.counters.frames_out.fetch_add(1, Ordering::Relaxed);
+        self.counters
+            .bytes_out
+            .fetch_add(bytes.len() as u64, Ordering::Relaxed);
+        publish_sent(&bus, sys, comp, msg, bytes);
+        Some(UdpSend::Sent)
     }
 
     /// Encodes `msg` for a stream run (the caller writes the bytes; the loop is the stream's
@@ -189,12 +194,8 @@ impl Lane {
             return self.queue(msg);
         }
         match self.udp_send(&msg) {
-            Some((UdpSend::Sent(bytes), bus, sys, comp)) => {
-                publish_sent(&bus, sys, comp, &msg, bytes);
-                Ok(())
-            }
-            Some((UdpSend::NoPeer | UdpSend::Failed(_), _, _, _)) => Ok(()),
-            Some((UdpSend::WouldBlock, _, _, _)) | None => self.queue(msg),
+            Some(UdpSend::Sent | UdpSend::NoPeer | UdpSend::Failed(_)) => Ok(()),
+            Some(UdpSend::WouldBlock) | None => self.queue(msg),
         }
     }
 

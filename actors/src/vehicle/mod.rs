@@ -320,16 +320,12 @@ impl VehicleLink {
     async fn send_encoded(&self, bus: &Bus, vehicle: &mut Transport, msg: &MavMessage) {
         loop {
             match self.lane.udp_send(msg) {
-                Some((lane::UdpSend::Sent(bytes), bus, sys, comp)) => {
-                    lane::publish_sent(&bus, sys, comp, msg, bytes);
-                    return;
-                }
-                Some((lane::UdpSend::NoPeer, ..)) => return,
-                Some((lane::UdpSend::Failed(e), ..)) => {
+                Some(lane::UdpSend::Sent | lane::UdpSend::NoPeer) => return,
+                Some(lane::UdpSend::Failed(e)) => {
                     debug!(error = %e, "send failed");
                     return;
                 }
-                Some((lane::UdpSend::WouldBlock, ..)) => {
+                Some(lane::UdpSend::WouldBlock) => {
                     let Some((sock, _)) = vehicle.udp() else {
                         return;
                     };
