@@ -741,11 +741,33 @@ async fn a_candump_log_is_replayed_at_its_recorded_pace_and_ends() {
 // ---------------------------------------------------------------------------------------------
 // The actor, on a candump replay in paused time
 
+/// A module's BatteryInfo at `voltage_v` and `current_a`: in use, healthy, 70 % charged, 50 of
+/// 77 Wh left, at 300 K.
+fn module_info(voltage_v: f32, current_a: f32) -> parcelgcs_protocols::dronecan::BatteryInfo {
+    use parcelgcs_protocols::dronecan::{BatteryInfo, BatteryStatusFlags};
+    BatteryInfo {
+        temperature_k: 300.0,
+        voltage_v,
+        current_a,
+        average_power_10sec_w: 0.0,
+        remaining_capacity_wh: 50.0,
+        full_charge_capacity_wh: 77.0,
+        hours_to_full_charge_h: 0.0,
+        status_flags: BatteryStatusFlags::IN_USE,
+        state_of_health_pct: 100,
+        state_of_charge_pct: 70,
+        state_of_charge_pct_stdev: 2,
+        battery_id: 0,
+        model_instance_id: 0,
+        model_name: Vec::new(),
+    }
+}
+
 /// A candump log of four modules at 10 Hz for `seconds`; nodes in `weak` drop to 3.3 V per cell
 /// from 1 s on.
 fn candump_log(seconds: u64, weak: &[u8]) -> String {
     use parcelgcs_protocols::candump::CandumpRecord;
-    use parcelgcs_protocols::dronecan::{BatteryInfo, BatteryStatusFlags, Message};
+    use parcelgcs_protocols::dronecan::Message;
     let mut text = String::new();
     for round in 0..seconds * 10 {
         for node in 10..14u8 {
@@ -754,22 +776,7 @@ fn candump_log(seconds: u64, weak: &[u8]) -> String {
             } else {
                 3.9
             };
-            let b = BatteryInfo {
-                temperature_k: 300.0,
-                voltage_v: cell * 4.0,
-                current_a: 20.0,
-                average_power_10sec_w: 0.0,
-                remaining_capacity_wh: 50.0,
-                full_charge_capacity_wh: 77.0,
-                hours_to_full_charge_h: 0.0,
-                status_flags: BatteryStatusFlags::IN_USE,
-                state_of_health_pct: 100,
-                state_of_charge_pct: 70,
-                state_of_charge_pct_stdev: 2,
-                battery_id: 0,
-                model_instance_id: 0,
-                model_name: Vec::new(),
-            };
+            let b = module_info(cell * 4.0, 20.0);
             let frames = Message::BatteryInfo(b)
                 .to_frames(16, node, (round % 32) as u8)
                 .unwrap();
@@ -937,25 +944,10 @@ async fn a_failed_battery_watch_raises_its_safety_event_and_lands_the_vehicle_wi
 
 /// One round of healthy BatteryInfo from modules 10..=13, as an adapter's SLCAN bytes.
 fn healthy_round_slcan(round: u64) -> Vec<u8> {
-    use parcelgcs_protocols::dronecan::{BatteryInfo, BatteryStatusFlags, Message};
+    use parcelgcs_protocols::dronecan::Message;
     let mut out = Vec::new();
     for node in 10..14u8 {
-        let b = BatteryInfo {
-            temperature_k: 300.0,
-            voltage_v: 15.6,
-            current_a: 5.0,
-            average_power_10sec_w: 0.0,
-            remaining_capacity_wh: 50.0,
-            full_charge_capacity_wh: 77.0,
-            hours_to_full_charge_h: 0.0,
-            status_flags: BatteryStatusFlags::IN_USE,
-            state_of_health_pct: 100,
-            state_of_charge_pct: 70,
-            state_of_charge_pct_stdev: 2,
-            battery_id: 0,
-            model_instance_id: 0,
-            model_name: Vec::new(),
-        };
+        let b = module_info(15.6, 5.0);
         for f in Message::BatteryInfo(b)
             .to_frames(16, node, (round % 32) as u8)
             .unwrap()
