@@ -75,7 +75,11 @@ async fn run_async(cfg: parcelgcs_config::Config, log_layer: BusLogLayer) -> any
             }
             Some(e) = escalations.recv() => {
                 error!(actor = e.actor, error = %e.error, fatal = e.fatal, "critical actor failed");
-                if let (Some(b), "battery", false) = (&cfg.battery, e.actor, battery_failed_safe) {
+                if let (Some(b), true, false) = (
+                    &cfg.battery,
+                    e.actor == parcelgcs_actors::battery::NAME,
+                    battery_failed_safe,
+                ) {
                     battery_failed_safe = true;
                     let (bus, vehicle, b, error) =
                         (bus.clone(), vehicle.clone(), b.clone(), e.error.clone());

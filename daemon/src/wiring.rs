@@ -104,7 +104,7 @@ pub fn spawn_control(
     if let Some(b) = &cfg.battery {
         let actor = std::sync::Arc::new(BatteryActor::new(b.clone(), vehicle.cloned(), backoff));
         sup.spawn(
-            "battery",
+            parcelgcs_actors::battery::NAME,
             Stage::Control,
             Restart::Backoff,
             true,

@@ -23,6 +23,10 @@
 pub mod policy;
 pub mod transport;
 
+/// The actor's name under the supervisor, and the source of its safety events and commands;
+/// the daemon recognises the battery watch's escalations by it.
+pub const NAME: &str = "battery";
+
 #[cfg(test)]
 mod tests;
 
@@ -188,7 +192,7 @@ impl BatteryActor {
                 let request = CommandRequest {
                     command,
                     params: command_params(action),
-                    requested_by: "battery".into(),
+                    requested_by: NAME.into(),
                 };
                 let done = match vehicle.command(request).await {
                     Ok(o) => Done {
@@ -225,7 +229,7 @@ pub async fn fail_safe(
     let commands = matches!(action, BatteryAction::Return | BatteryAction::Land);
     let modules = u32::try_from(cfg.module.len()).unwrap_or(u32::MAX);
     let event = SafetyEvent {
-        source: "battery".into(),
+        source: NAME.into(),
         kind: "actor_failed".into(),
         action: action.name().into(),
         commanded: commands.then(|| action.name().into()),
@@ -251,7 +255,7 @@ pub async fn fail_safe(
     let request = CommandRequest {
         command,
         params: command_params(action),
-        requested_by: "battery".into(),
+        requested_by: NAME.into(),
     };
     Some(match vehicle.command(request).await {
         Ok(o) => o.result,

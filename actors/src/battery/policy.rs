@@ -616,7 +616,7 @@ impl Policy {
             None
         };
         out.events.push(SafetyEvent {
-            source: "battery".into(),
+            source: super::NAME.into(),
             kind: kind.into(),
             action: action.name().into(),
             commanded,
