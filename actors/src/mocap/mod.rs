@@ -199,15 +199,15 @@ impl MocapActor {
                 Output::Vehicle(m) => {
                     // ODOMETRY takes the link's priority lane (written to the vehicle socket from
                     // this task on UDP); parameter traffic is bulk and goes through the mailbox.
-                    let refused = match &self.vehicle {
-                        Some(v) if matches!(*m, MavMessage::ODOMETRY(_)) => {
-                            v.send_priority(*m).is_err()
+                    // A parameter request the mailbox refuses is retried by the logic's own
+                    // timer; only a refused pose is counted as one.
+                    let Some(v) = &self.vehicle else { continue };
+                    if matches!(*m, MavMessage::ODOMETRY(_)) {
+                        if v.send_priority(*m).is_err() {
+                            logic.odometry_refused();
                         }
-                        Some(v) => v.send(*m).is_err(),
-                        None => false,
-                    };
-                    if refused {
-                        logic.odometry_refused();
+                    } else {
+                        let _ = v.send(*m);
                     }
                 }
                 Output::Command(bytes) => {
