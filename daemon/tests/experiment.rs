@@ -4,18 +4,9 @@
 use std::time::Duration;
 
 use parcelgcs_actors::zenoh_bridge::client::Remote;
-use parcelgcs_tests::EVENT_TIMEOUT;
+use parcelgcs_tests::{EVENT_TIMEOUT, free_tcp_port};
 
 use crate::process::{start_daemon, wait_log, write_config};
-
-/// A free TCP port from the OS: Zenoh's stable API cannot report what a `:0` listener bound.
-fn free_port() -> u16 {
-    std::net::TcpListener::bind("127.0.0.1:0")
-        .unwrap()
-        .local_addr()
-        .unwrap()
-        .port()
-}
 
 /// A Zenoh session that talks on loopback only (no multicast scouting).
 fn zenoh_file(dir: &std::path::Path) -> std::path::PathBuf {
@@ -27,7 +18,7 @@ fn zenoh_file(dir: &std::path::Path) -> std::path::PathBuf {
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn run_starts_the_offboard_actor_and_the_bridge_gets_its_preflight_refusal_and_abort() {
     let dir = tempfile::tempdir().unwrap();
-    let zport = free_port();
+    let zport = free_tcp_port();
     // Nothing listens on the vehicle's port: the link never comes up.
     let silent = std::net::UdpSocket::bind("127.0.0.1:0").unwrap();
     let vport = silent.local_addr().unwrap().port();

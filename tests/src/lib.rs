@@ -114,3 +114,13 @@ impl Peer {
         let _ = tokio::time::timeout(EVENT_TIMEOUT, self.child.wait()).await;
     }
 }
+
+/// A free TCP port on 127.0.0.1, by binding port 0 and closing the listener: for peers that
+/// cannot report the port a `:0` listener bound (Zenoh's stable API cannot). Another process may
+/// take it in between, which loopback tests on one machine accept.
+pub fn free_tcp_port() -> u16 {
+    std::net::TcpListener::bind("127.0.0.1:0")
+        .and_then(|l| l.local_addr())
+        .map(|a| a.port())
+        .unwrap_or_else(|e| panic!("no free TCP port on 127.0.0.1: {e}"))
+}
