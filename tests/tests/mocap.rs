@@ -99,19 +99,16 @@ async fn run_sitl(
     }
 }
 
-/// What one flight measured.
-#[derive(Debug)]
-struct Flight {
-    /// Mean |estimate − truth| from take-off to the end, metres.
-    mean_error_m: f64,
-    /// Largest distance of the truth from the hold point over the last 3 s of hover.
-    hover_excursion_m: f64,
-    hover_altitude_m: f64,
-}
-
-/// Take-off to 1.5 m and 3 s of hover, with the daemon's mocap path stamping as `stamping`.
-async fn fly(stamping: Stamping) -> Flight {
-    let cancel = CancellationToken::new();
+/// A box8 SITL vehicle taking vision from outside (ODOMETRY), served by `run_sitl` on a
+/// 127.0.0.1 socket until `cancel`: the vehicle, its address, its truth and its ODOMETRY count.
+async fn start_sitl(
+    cancel: &CancellationToken,
+) -> (
+    Arc<Mutex<SitlVehicle>>,
+    SocketAddr,
+    watch::Receiver<Truth>,
+    watch::Receiver<u64>,
+) {
     let drone = parcelgcs_sim::fixtures::box8();
     let vehicle = SitlVehicle::new(
         &drone,
@@ -126,7 +123,7 @@ async fn fly(stamping: Stamping) -> Flight {
     let sitl_socket = UdpSocket::bind("127.0.0.1:0").await.unwrap();
     let sitl_addr = sitl_socket.local_addr().unwrap();
     let (truth_tx, truth_rx) = watch::channel(first_truth);
-    let (odometry_tx, _odometry) = watch::channel(0u64);
+    let (odometry_tx, odometry_rx) = watch::channel(0u64);
     tokio::spawn(run_sitl(
         vehicle.clone(),
         sitl_socket,
@@ -134,6 +131,23 @@ async fn fly(stamping: Stamping) -> Flight {
         odometry_tx,
         cancel.clone(),
     ));
+    (vehicle, sitl_addr, truth_rx, odometry_rx)
+}
+
+/// What one flight measured.
+#[derive(Debug)]
+struct Flight {
+    /// Mean |estimate − truth| from take-off to the end, metres.
+    mean_error_m: f64,
+    /// Largest distance of the truth from the hold point over the last 3 s of hover.
+    hover_excursion_m: f64,
+    hover_altitude_m: f64,
+}
+
+/// Take-off to 1.5 m and 3 s of hover, with the daemon's mocap path stamping as `stamping`.
+async fn fly(stamping: Stamping) -> Flight {
+    let cancel = CancellationToken::new();
+    let (vehicle, sitl_addr, truth_rx, _odometry) = start_sitl(&cancel).await;
 
     // Motive, 60 Hz, 50 ms from exposure to transmit.
     let (emu_tx, emu_rx) = tokio::sync::oneshot::channel();
@@ -367,28 +381,7 @@ async fn a_dropout_is_announced_within_three_frame_periods_of_the_last_valid_pos
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn in_multicast_mode_poses_come_from_the_emulators_group_and_ekf2_hgt_ref_is_reported() {
     let cancel = CancellationToken::new();
-    let drone = parcelgcs_sim::fixtures::box8();
-    let vehicle = SitlVehicle::new(
-        &drone,
-        SitlConfig {
-            vision: VisionSource::External,
-            ..SitlConfig::default()
-        },
-    )
-    .unwrap();
-    let first_truth = vehicle.sim().truth();
-    let vehicle = Arc::new(Mutex::new(vehicle));
-    let sitl_socket = UdpSocket::bind("127.0.0.1:0").await.unwrap();
-    let sitl_addr = sitl_socket.local_addr().unwrap();
-    let (truth_tx, truth_rx) = watch::channel(first_truth);
-    let (odometry_tx, mut odometry) = watch::channel(0u64);
-    tokio::spawn(run_sitl(
-        vehicle.clone(),
-        sitl_socket,
-        truth_tx,
-        odometry_tx,
-        cancel.clone(),
-    ));
+    let (vehicle, sitl_addr, truth_rx, mut odometry) = start_sitl(&cancel).await;
 
     // Motive's command port is known before anything starts; its data port is the one the
     // actor binds (port 0 here), so the emulator starts once the actor is up.

@@ -13,6 +13,7 @@
 //! Also here: the relay reading RTCM from a serial port (a u-blox base on a UART), over a socat
 //! pty pair.
 
+use std::net::SocketAddr;
 use std::path::PathBuf;
 use std::process::Stdio;
 use std::sync::Arc;
@@ -35,10 +36,11 @@ use parcelgcs_protocols::rtcm::gps_rtcm::Reassembler;
 use parcelgcs_sim::gps::{FixType, GpsConfig};
 use parcelgcs_sim::sitl::gps::RtcmCounters;
 use parcelgcs_sim::sitl::rtk_base::{BaseConfig, emit, serve_tcp};
-use parcelgcs_sim::sitl::{ServeOptions, SitlConfig, serve_observed};
+use parcelgcs_sim::sitl::{ServeOptions, SitlConfig, SitlError, SitlVehicle, serve_observed};
 use parcelgcs_tests::EVENT_TIMEOUT;
 use tokio::io::{AsyncBufReadExt, BufReader};
 use tokio::sync::{mpsc, oneshot, watch};
+use tokio::task::JoinHandle;
 
 /// Simulated seconds per wall second.
 const SPEED: f64 = 4.0;
@@ -47,6 +49,56 @@ async fn within<T>(f: impl std::future::Future<Output = T>) -> T {
     tokio::time::timeout(EVENT_TIMEOUT, f)
         .await
         .expect("event did not come in time")
+}
+
+/// The SITL vehicle of `sitl` (a box8) served at `SPEED` on 127.0.0.1, `observe` called after
+/// each pacer step: its task, its address, and the sender that stops it.
+async fn start_sim(
+    sitl: SitlConfig,
+    observe: impl FnMut(&SitlVehicle) + Send + 'static,
+) -> (
+    JoinHandle<Result<(), SitlError>>,
+    SocketAddr,
+    oneshot::Sender<()>,
+) {
+    let (addr_tx, addr_rx) = oneshot::channel();
+    let (stop_tx, stop_rx) = oneshot::channel::<()>();
+    let sim = tokio::spawn(async move {
+        serve_observed(
+            &parcelgcs_sim::fixtures::box8(),
+            sitl,
+            ServeOptions {
+                speed: SPEED,
+                ..ServeOptions::default()
+            },
+            move |a| {
+                let _ = addr_tx.send(a);
+            },
+            observe,
+            async move {
+                let _ = stop_rx.await;
+            },
+        )
+        .await
+    });
+    (sim, addr_rx.await.unwrap(), stop_tx)
+}
+
+/// The simulated RTK base (1005 + four MSM7 per epoch, once a second of simulated time) as a
+/// TCP server on 127.0.0.1: its address and the sender that stops it.
+async fn start_base() -> (SocketAddr, oneshot::Sender<()>) {
+    let listener = tokio::net::TcpListener::bind("127.0.0.1:0").await.unwrap();
+    let base = listener.local_addr().unwrap();
+    let (base_stop_tx, base_stop_rx) = oneshot::channel::<()>();
+    tokio::spawn(serve_tcp(
+        listener,
+        BaseConfig::default(),
+        Duration::from_secs_f64(1.0 / SPEED),
+        async move {
+            let _ = base_stop_rx.await;
+        },
+    ));
+    (base, base_stop_tx)
 }
 
 /// What the test watches of the simulated vehicle after each pacer step.
@@ -63,7 +115,6 @@ struct Seen {
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn the_sim_flies_the_paper_mission_on_rtk_fixed_from_relayed_corrections_in_gusts_and_lands_within_half_a_metre_of_home()
  {
-    use parcelgcs_sim::fixtures::box8;
     use parcelgcs_sim::wind::WindConfig;
 
     // The vehicle: GNSS and compass, no motion capture, the paper's outdoor day.
@@ -73,53 +124,24 @@ async fn the_sim_flies_the_paper_mission_on_rtk_fixed_from_relayed_corrections_i
     };
     sitl.sim.mocap = None;
     sitl.sim.environment.wind = WindConfig::paper_outdoor_day();
-    let (addr_tx, addr_rx) = oneshot::channel();
-    let (stop_tx, stop_rx) = oneshot::channel::<()>();
     let (seen_tx, mut seen) = watch::channel(None::<Seen>);
-    let sim = tokio::spawn(async move {
-        serve_observed(
-            &box8(),
-            sitl,
-            ServeOptions {
-                speed: SPEED,
-                ..ServeOptions::default()
-            },
-            move |a| {
-                let _ = addr_tx.send(a);
-            },
-            move |v| {
-                let t = v.sim().truth().position_ned_m;
-                let e = v.sim().estimate().position_ned_m;
-                let gps = v.gps();
-                seen_tx.send_replace(Some(Seen {
-                    truth: [t.x, t.y, t.z],
-                    armed: v.sim().status().armed,
-                    fix: gps.and_then(|g| g.last_fix()).map(|f| f.fix_type),
-                    rtcm: gps.map(|g| g.counters()).unwrap_or_default(),
-                    gnss_resets: v.sim().vehicle().estimator().counters().gnss_resets,
-                    estimate_error_m: (e - t).norm(),
-                }));
-            },
-            async move {
-                let _ = stop_rx.await;
-            },
-        )
-        .await
-    });
-    let sim_addr = addr_rx.await.unwrap();
+    let (sim, sim_addr, stop_tx) = start_sim(sitl, move |v| {
+        let t = v.sim().truth().position_ned_m;
+        let e = v.sim().estimate().position_ned_m;
+        let gps = v.gps();
+        seen_tx.send_replace(Some(Seen {
+            truth: [t.x, t.y, t.z],
+            armed: v.sim().status().armed,
+            fix: gps.and_then(|g| g.last_fix()).map(|f| f.fix_type),
+            rtcm: gps.map(|g| g.counters()).unwrap_or_default(),
+            gnss_resets: v.sim().vehicle().estimator().counters().gnss_resets,
+            estimate_error_m: (e - t).norm(),
+        }));
+    })
+    .await;
 
     // The base: 1005 + four MSM7 per epoch, once a second of simulated time.
-    let listener = tokio::net::TcpListener::bind("127.0.0.1:0").await.unwrap();
-    let base = listener.local_addr().unwrap();
-    let (base_stop_tx, base_stop_rx) = oneshot::channel::<()>();
-    tokio::spawn(serve_tcp(
-        listener,
-        BaseConfig::default(),
-        Duration::from_secs_f64(1.0 / SPEED),
-        async move {
-            let _ = base_stop_rx.await;
-        },
-    ));
+    let (base, base_stop_tx) = start_base().await;
 
     // The daemon: vehicle link, RTK relay, MCAP logger, mission client.
     let logs = tempfile::tempdir().unwrap();
@@ -447,50 +469,19 @@ fn free_port() -> u16 {
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn corrections_through_str2str_as_an_ntrip_caster_bring_the_sim_vehicle_to_rtk_fixed() {
-    use parcelgcs_sim::fixtures::box8;
-
     let mut sitl = SitlConfig {
         gps: Some(GpsConfig::default()),
         ..SitlConfig::default()
     };
     sitl.sim.mocap = None;
-    let (addr_tx, addr_rx) = oneshot::channel();
-    let (stop_tx, stop_rx) = oneshot::channel::<()>();
     let (seen_tx, mut seen) = watch::channel(RtcmCounters::default());
-    let sim = tokio::spawn(async move {
-        serve_observed(
-            &box8(),
-            sitl,
-            ServeOptions {
-                speed: SPEED,
-                ..ServeOptions::default()
-            },
-            move |a| {
-                let _ = addr_tx.send(a);
-            },
-            move |v| {
-                seen_tx.send_replace(v.gps().map(|g| g.counters()).unwrap_or_default());
-            },
-            async move {
-                let _ = stop_rx.await;
-            },
-        )
-        .await
-    });
-    let sim_addr = addr_rx.await.unwrap();
+    let (sim, sim_addr, stop_tx) = start_sim(sitl, move |v| {
+        seen_tx.send_replace(v.gps().map(|g| g.counters()).unwrap_or_default());
+    })
+    .await;
 
     // Base → str2str (TCP client in, NTRIP 1 caster out).
-    let listener = tokio::net::TcpListener::bind("127.0.0.1:0").await.unwrap();
-    let base = listener.local_addr().unwrap();
-    let (base_stop_tx, base_stop_rx) = oneshot::channel::<()>();
-    tokio::spawn(serve_tcp(
-        listener,
-        BaseConfig::default(),
-        Duration::from_secs_f64(1.0 / SPEED),
-        async move {
-            let _ = base_stop_rx.await;
-        },
-    ));
+    let (base, base_stop_tx) = start_base().await;
     let port = free_port();
     let _caster = tokio::process::Command::new("str2str")
         .arg("-in")

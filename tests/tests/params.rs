@@ -44,6 +44,18 @@ fn start_link(address: MavAddress) -> (Supervisor, VehicleHandle, Bus) {
     (sup, handle, bus)
 }
 
+/// A link listening on 127.0.0.1 and the Python parameter server `script` connecting to it,
+/// returned once the peer says it is ready and the link is up.
+async fn start_with_peer(script: &str) -> (Supervisor, VehicleHandle, Bus, Peer) {
+    let (sup, handle, bus) = start_link(MavAddress::UdpIn("127.0.0.1:0".parse().unwrap()));
+    let port = within(handle.local_addr()).await.unwrap().port();
+    let mut links = bus.subscribe::<LinkEvent>();
+    let mut peer = Peer::start(script, &[&port.to_string()]);
+    peer.wait_event("ready").await;
+    within(async { while !links.recv().await.unwrap().msg.up {} }).await;
+    (sup, handle, bus, peer)
+}
+
 /// Short timeouts: loopback answers in well under a millisecond.
 fn fast() -> UploadSettings {
     UploadSettings {
@@ -156,12 +168,7 @@ async fn the_sim_vehicle_takes_the_database_gains_and_geometry_and_refuses_what_
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn mavsdk_param_server_holds_what_was_uploaded_and_an_unknown_name_is_reported() {
-    let (sup, handle, bus) = start_link(MavAddress::UdpIn("127.0.0.1:0".parse().unwrap()));
-    let port = within(handle.local_addr()).await.unwrap().port();
-    let mut links = bus.subscribe::<LinkEvent>();
-    let mut peer = Peer::start("param_server.py", &[&port.to_string()]);
-    peer.wait_event("ready").await;
-    within(async { while !links.recv().await.unwrap().msg.up {} }).await;
+    let (sup, handle, bus, mut peer) = start_with_peer("param_server.py").await;
 
     let params = vec![
         ("MC_ROLLRATE_P".to_string(), ParamValue::Real(0.0731)),
@@ -203,12 +210,7 @@ async fn mavsdk_param_server_holds_what_was_uploaded_and_an_unknown_name_is_repo
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_pymavlink_px4_like_server_refuses_out_of_range_and_wrong_types_and_ignores_unknowns() {
-    let (sup, handle, bus) = start_link(MavAddress::UdpIn("127.0.0.1:0".parse().unwrap()));
-    let port = within(handle.local_addr()).await.unwrap().port();
-    let mut links = bus.subscribe::<LinkEvent>();
-    let mut peer = Peer::start("param_server_pymavlink.py", &[&port.to_string()]);
-    peer.wait_event("ready").await;
-    within(async { while !links.recv().await.unwrap().msg.up {} }).await;
+    let (sup, handle, bus, mut peer) = start_with_peer("param_server_pymavlink.py").await;
 
     let params = vec![
         ("MC_ROLLRATE_P".to_string(), ParamValue::Real(0.0731)),
