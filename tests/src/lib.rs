@@ -116,7 +116,7 @@ impl Peer {
 }
 
 /// A free TCP port on 127.0.0.1, by binding port 0 and closing the listener: for peers that
-/// cannot report the port a `:0` listener bound (Zenoh's stable API cannot). Another process may
+/// cannot report the port a `:0` listener bound (Zenoh's stable API, str2str). Another process may
 /// take it in between, which loopback tests on one machine accept.
 pub fn free_tcp_port() -> u16 {
     std::net::TcpListener::bind("127.0.0.1:0")

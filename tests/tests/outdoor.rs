@@ -37,7 +37,7 @@ use parcelgcs_sim::gps::{FixType, GpsConfig};
 use parcelgcs_sim::sitl::gps::RtcmCounters;
 use parcelgcs_sim::sitl::rtk_base::{BaseConfig, emit, serve_tcp};
 use parcelgcs_sim::sitl::{ServeOptions, SitlConfig, SitlError, SitlVehicle, serve_observed};
-use parcelgcs_tests::EVENT_TIMEOUT;
+use parcelgcs_tests::{EVENT_TIMEOUT, free_tcp_port};
 use tokio::io::{AsyncBufReadExt, BufReader};
 use tokio::sync::{mpsc, oneshot, watch};
 use tokio::task::JoinHandle;
@@ -458,15 +458,6 @@ async fn a_base_on_a_serial_port_is_relayed_frame_by_frame_through_a_socat_pty_p
     sup.shutdown(Duration::from_secs(2)).await;
 }
 
-/// A port the system says is free now (str2str cannot bind port 0).
-fn free_port() -> u16 {
-    std::net::TcpListener::bind("127.0.0.1:0")
-        .unwrap()
-        .local_addr()
-        .unwrap()
-        .port()
-}
-
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn corrections_through_str2str_as_an_ntrip_caster_bring_the_sim_vehicle_to_rtk_fixed() {
     let mut sitl = SitlConfig {
@@ -482,7 +473,8 @@ async fn corrections_through_str2str_as_an_ntrip_caster_bring_the_sim_vehicle_to
 
     // Base → str2str (TCP client in, NTRIP 1 caster out).
     let (base, base_stop_tx) = start_base().await;
-    let port = free_port();
+    // str2str cannot bind port 0 and report it.
+    let port = free_tcp_port();
     let _caster = tokio::process::Command::new("str2str")
         .arg("-in")
         .arg(format!("tcpcli://127.0.0.1:{}", base.port()))
